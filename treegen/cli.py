@@ -1,0 +1,279 @@
+"""The treegen command: one subcommand per stage; it parses, calls the stage, prints. No logic of its own.
+
+Each stage's block below is owned by that stage; heavy imports happen inside the handlers so --help is fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from treegen import __version__
+from treegen.errors import TreegenError
+from treegen.tree import TreeFileError
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=1, sort_keys=True))
+
+
+# --- teacher ----------------------------------------------------------------------------------
+def _add_teacher(sub) -> None:
+    p = sub.add_parser("teacher", help="train or inspect the TD3 teacher")
+    tsub = p.add_subparsers(dest="teacher_cmd", required=True)
+    t = tsub.add_parser("train", help="train TD3 on InvertedPendulum-v5 until it returns 1000")
+    t.add_argument("--out", type=Path, required=True, help="folder for actor.pt, critic.pt, teacher.json")
+    t.add_argument("--seed", type=int, default=1)
+    t.add_argument("--total-timesteps", type=int, default=200_000)
+    t.add_argument("--learning-starts", type=int, default=25_000)
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(func=_run_teacher_train)
+
+
+def _run_teacher_train(a) -> int:
+    from treegen.teacher import TD3Config, train
+
+    cfg = TD3Config(seed=a.seed, total_timesteps=a.total_timesteps, learning_starts=a.learning_starts)
+    meta = train(cfg, a.out, progress=not a.no_progress)
+    print(f"teacher saved to {a.out}: steps {meta['steps']}, solved {meta['solved']}, "
+          f"eval returns mean {sum(meta['eval_returns']) / max(1, len(meta['eval_returns'])):.1f}")
+    return 0 if meta["solved"] else 1
+
+
+# --- distill / evaluate / sweep / pipeline ------------------------------------------------------
+def _add_distill(sub) -> None:
+    from treegen.distill import DistillConfig, add_config_arguments
+
+    p = sub.add_parser("distill", help="distil the teacher into a decision tree: writes tree.json and metrics.json")
+    p.add_argument("--teacher", type=Path, default=None, help="teacher folder (default: the shipped teacher)")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--episodes", type=int, default=50, help="closed-loop evaluation episodes")
+    add_config_arguments(p, DistillConfig())
+    p.set_defaults(func=_run_distill)
+
+
+def _run_distill(a) -> int:
+    from treegen.distill import config_from_args, distill_to_dir
+
+    metrics = distill_to_dir(config_from_args(a), a.teacher, a.out, episodes=a.episodes)
+    _print_json(metrics["tree"])
+    return 0
+
+
+def _add_evaluate(sub) -> None:
+    p = sub.add_parser("evaluate", help="closed-loop metrics of a tree file (and the teacher beside it)")
+    p.add_argument("tree", type=Path)
+    p.add_argument("--teacher", type=Path, default=None)
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--report", type=Path, default=None, help="write the metrics as JSON here")
+    p.set_defaults(func=_run_evaluate)
+
+
+def _run_evaluate(a) -> int:
+    from treegen.evaluate import evaluate_tree_file, format_table
+
+    result = evaluate_tree_file(a.tree, a.teacher, episodes=a.episodes, seed=a.seed, report=a.report)
+    print(format_table(result))
+    return 0
+
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="the ablation table: feature sets, noise, DAgger, depth, over data seeds")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--jobs", type=int, default=-1, help="joblib workers (-1: all cores)")
+    p.add_argument("--grid", choices=("ablation", "default-seeds"), default="ablation")
+    p.add_argument("--teacher", type=Path, default=None)
+    p.set_defaults(func=_run_sweep)
+
+
+def _run_sweep(a) -> int:
+    from treegen.sweep import run_sweep
+
+    table = run_sweep(a.out, grid=a.grid, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, teacher_dir=a.teacher)
+    print(table)
+    return 0
+
+
+def _add_pipeline(sub) -> None:
+    p = sub.add_parser("pipeline", help="every stage on defaults into one folder")
+    p.add_argument("--out", type=Path, default=Path("out"))
+    p.add_argument("--teacher", type=Path, default=None)
+    p.add_argument("--episodes", type=int, default=50)
+    p.set_defaults(func=_run_pipeline)
+
+
+def _run_pipeline(a) -> int:
+    from treegen.pipeline import run_pipeline
+
+    return run_pipeline(a.out, teacher_dir=a.teacher, episodes=a.episodes)
+
+
+def _add_explain(sub) -> None:
+    p = sub.add_parser("explain", help="the IF-THEN path a tree takes for one state")
+    p.add_argument("tree", type=Path)
+    p.add_argument("state", help="comma-separated values in the tree's input order, e.g. 0,0.05,0,-0.1")
+    p.set_defaults(func=_run_explain)
+
+
+def _run_explain(a) -> int:
+    from treegen import tree as tree_mod
+
+    t = tree_mod.load(a.tree)
+    try:
+        state = [float(v) for v in a.state.split(",")]
+    except ValueError:
+        raise TreegenError(f"state {a.state!r}: expected {len(t.inputs)} comma-separated numbers") from None
+    if len(state) != len(t.inputs):
+        raise TreegenError(f"state {a.state!r}: expected {len(t.inputs)} values {list(t.inputs)}, got {len(state)}")
+    for step in t.decision_path(state):
+        if step.get("leaf"):
+            print(f"THEN {t.action_name} = {step['value']!r}   (leaf {step['node']})")
+        else:
+            op = {"<=": "<=", ">": ">", "missing": "is NaN ->"}[step["test"]]
+            print(f"IF {step['feature']} = {step['value']!r} {op} {step['threshold']!r}   (node {step['node']}, "
+                  f"{step['branch']})")
+    return 0
+
+
+# --- export (issue: export) --------------------------------------------------------------------
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="emit the tree as Python, C99 or an FMI 2.0 Co-Simulation FMU")
+    p.add_argument("tree", type=Path)
+    p.add_argument("--format", choices=("py", "c", "fmu"), required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--name", default="treegen_controller", help="module name / C prefix / FMU modelIdentifier")
+    p.set_defaults(func=_run_export)
+
+
+def _run_export(a) -> int:
+    from treegen.export import export
+
+    for path in export(a.tree, a.format, a.out, name=a.name):
+        print(path)
+    return 0
+
+
+# --- verify (issue: verification) -------------------------------------------------------------
+def _add_verify(sub) -> None:
+    p = sub.add_parser("verify", help="prove or refute the properties of a spec file with Z3")
+    p.add_argument("tree", type=Path)
+    p.add_argument("--spec", type=Path, action="append", required=True, help="a TOML spec (repeatable)")
+    p.add_argument("--report", type=Path, default=None, help="write the JSON report here")
+    p.add_argument("--smt2", type=Path, default=None, help="write each query as SMT-LIB2 here")
+    p.add_argument("--generated", type=Path, default=None, help="exported sources to validate and replay against")
+    p.add_argument("--teacher", type=Path, default=None,
+                   help="check every spec against this teacher by sampling (default: the shipped teacher, if present)")
+    p.add_argument("--no-teacher", action="store_true", help="skip the teacher sampling")
+    p.set_defaults(func=_run_verify)
+
+
+def _run_verify(a) -> int:
+    from treegen.verification import run_verify
+
+    teacher_dir = a.teacher
+    if teacher_dir is None and not a.no_teacher:
+        shipped = Path(__file__).resolve().parent / "data" / "teacher"
+        teacher_dir = shipped if (shipped / "actor.pt").is_file() else None
+    act = None
+    if teacher_dir is not None and not a.no_teacher:
+        from treegen.teacher import Teacher  # torch stays out of treegen.verification: the sampler gets a callable
+
+        act = Teacher(teacher_dir).act
+    return run_verify(a, teacher=act, teacher_source=str(teacher_dir) if act else "")
+
+
+# --- cosim (issue: co-simulation) ---------------------------------------------------------------
+def _add_cosim(sub) -> None:
+    from treegen import plant
+
+    p = sub.add_parser("cosim", help="run the exported FMU in closed loop with MuJoCo, beside the tree in Python")
+    p.add_argument("fmu", type=Path)
+    p.add_argument("--tree", type=Path, default=None,
+                   help="the tree file the FMU was exported from (default: the one the FMU names by sha256, found "
+                        "beside it or as generated/tree.json)")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--steps", type=int, default=plant.EPISODE_STEPS)
+    p.add_argument("--seed", type=int, default=1000, help="episode i resets with seed SEED + i")
+    p.add_argument("--init-noise", type=float, default=plant.RESET_NOISE,
+                   help="half-width of the uniform initial-state box for qpos and qvel (default %(default)s)")
+    p.add_argument("--push-time", type=float, default=None, help="push the plant at this time (s) in every episode")
+    p.add_argument("--push-force", type=float, default=0.0, help="the push: N on the cart or N m on the pole")
+    p.add_argument("--push-on", choices=("cart", "pole"), default="cart")
+    p.add_argument("--push-duration", type=float, default=plant.CONTROL_PERIOD,
+                   help="how long the push lasts, s (default one control period)")
+    p.add_argument("--sensor-noise", default="0", metavar="STD[,STD,STD,STD]",
+                   help="std of seeded Gaussian noise on the observation the controllers see (one or one per input)")
+    p.add_argument("--teacher", action="store_true", help="run the teacher in the same loop for a comparison row")
+    p.add_argument("--teacher-dir", type=Path, default=None, help="the teacher's folder (default: the shipped one)")
+    p.add_argument("--report", type=Path, default=None, help="write the results, one row per episode, as JSON here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=_run_cosim)
+
+
+def _run_cosim(a) -> int:
+    from treegen.cosim import run_cosim
+
+    return run_cosim(a)
+
+
+# --- report (issue: report) -------------------------------------------------------------------
+def _add_report(sub) -> None:
+    p = sub.add_parser("report", help="plots, the rule listing and the live decision-path dashboard")
+    p.add_argument("tree", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="report folder (replaced only if it holds a report)")
+    p.add_argument("--teacher", type=Path, default=None, help="teacher folder (default: the shipped teacher)")
+    p.add_argument("--episodes", type=int, default=5, help="closed-loop episodes per policy")
+    p.add_argument("--steps", type=int, default=1000, help="steps per episode")
+    p.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
+    p.add_argument("--verify-report", type=Path, default=None, help="a treegen verify --report JSON file to show")
+    p.add_argument("--metrics", type=Path, default=None,
+                   help="a treegen evaluate --report JSON file for the metrics table (default: from the rollouts)")
+    p.set_defaults(func=_run_report)
+
+
+def _run_report(a) -> int:
+    from treegen.report import run_report
+
+    if a.episodes < 1 or a.steps < 1:
+        raise TreegenError(f"--episodes and --steps must be at least 1, got {a.episodes} and {a.steps}")
+
+    def collect(tree):  # the teacher needs torch, so it lives here and in evaluate, never in the report
+        from treegen.evaluate import collect_traces
+        from treegen.teacher import SHIPPED_TEACHER, Teacher
+
+        return collect_traces(tree, Teacher(a.teacher or SHIPPED_TEACHER), episodes=a.episodes, steps=a.steps,
+                              seed=a.seed)
+
+    return run_report(a, collect)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="treegen", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"treegen {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_teacher, _add_distill, _add_evaluate, _add_sweep, _add_pipeline, _add_explain,
+                _add_export, _add_verify, _add_cosim, _add_report):
+        add(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (TreegenError, TreeFileError) as e:
+        print(f"treegen: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("treegen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

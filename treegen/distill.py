@@ -1,0 +1,164 @@
+"""Distil the teacher into a DecisionTreeRegressor: noisy oracle rollouts, optional DAgger and VIPER weighting."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from treegen import __version__, features, plant
+from treegen.features import DEFAULT_KD, FEATURE_SETS
+from treegen.errors import TreegenError
+
+
+@dataclass
+class DistillConfig:
+    """Every setting of a distillation; all of it lands in the tree file's provenance."""
+
+    seed: int = 0  # data seed: rollouts, resampling, and the tree's tie-breaking
+    features: str = "pole_urgency"  # raw | pole_urgency | teacher_projection
+    kd: float = DEFAULT_KD  # s, the pole_urgency gain
+    max_depth: int = 7
+    min_samples_leaf: int = 1
+    rollout_episodes: int = 40  # noisy oracle rollouts
+    rollout_steps: int = 500  # steps per rollout
+    sigma: float = 0.5  # std of the Gaussian noise on the executed force, N
+    init_noise: float = plant.RESET_NOISE
+    emphasis_seconds: float = 2.0  # the first seconds of each episode ...
+    emphasis_weight: float = 3.0  # ... weigh this much more
+    dagger_iters: int = 8  # most DAgger rounds (0: off); stops at the first iterate with 100% validation success
+    viper: bool = False  # VIPER's Q-weighted resampling
+    q_grid: int = 21  # actions on which the critic's Q range is measured
+    validation_episodes: int = 50  # closed-loop episodes that pick the best DAgger iterate
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, defaults: DistillConfig) -> None:
+    """One --option per DistillConfig field, typed from its default."""
+    for f in dataclasses.fields(DistillConfig):
+        flag = "--" + f.name.replace("_", "-")
+        default = getattr(defaults, f.name)
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
+        elif f.name == "features":
+            parser.add_argument(flag, choices=FEATURE_SETS, default=default)
+        else:
+            parser.add_argument(flag, type=type(default), default=default, help=f"default {default}")
+
+
+def config_from_args(a: argparse.Namespace) -> DistillConfig:
+    cfg = DistillConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(DistillConfig)})
+    validate_config(cfg)
+    return cfg
+
+
+def validate_config(cfg: DistillConfig) -> None:
+    checks = [("max_depth", cfg.max_depth >= 1), ("rollout_episodes", cfg.rollout_episodes >= 1), ("rollout_steps", cfg.rollout_steps >= 1),
+              ("sigma", cfg.sigma >= 0 and np.isfinite(cfg.sigma)), ("kd", np.isfinite(cfg.kd)),
+              ("min_samples_leaf", cfg.min_samples_leaf >= 1), ("dagger_iters", cfg.dagger_iters >= 0),
+              ("q_grid", cfg.q_grid >= 2), ("validation_episodes", cfg.validation_episodes >= 1),
+              ("init_noise", 0 <= cfg.init_noise < plant.THETA_LIMIT)]
+    for name, ok in checks:
+        if not ok:
+            raise TreegenError(f"setting --{name.replace('_', '-')}={getattr(cfg, name)!r} is out of range")
+
+
+def q_range_weights(teacher, states: np.ndarray, n_grid: int) -> np.ndarray:
+    """VIPER's weight for a continuous action: max_a Q(s,a) - min_a Q(s,a) over a grid of forces."""
+    grid = np.linspace(plant.ACTION_LOW, plant.ACTION_HIGH, n_grid)
+    q = np.stack([teacher.q(states, np.full(len(states), a)) for a in grid], axis=1)
+    return q.max(axis=1) - q.min(axis=1)
+
+
+def _fit(cfg: DistillConfig, feats, states, labels, weights, rng):
+    from sklearn.tree import DecisionTreeRegressor
+
+    from treegen.sklearn_reader import tree_from_sklearn
+    from treegen.tree import feature_values
+
+    X = feature_values(feats, states)
+    model = DecisionTreeRegressor(max_depth=cfg.max_depth, min_samples_leaf=cfg.min_samples_leaf,
+                                  random_state=cfg.seed)
+    model.fit(X, labels, sample_weight=weights)
+    return tree_from_sklearn(model, feats)
+
+
+def distill(cfg: DistillConfig, teacher, progress: bool = False):
+    """Fit the tree; returns (Tree without provenance, info dict of what happened)."""
+    from treegen.evaluate import closed_loop_metrics
+    from treegen.rollouts import noisy_oracle, rollout
+
+    validate_config(cfg)
+    rng = np.random.default_rng([cfg.seed, 1])
+    states, labels, weights = noisy_oracle(teacher.act, cfg.rollout_episodes, cfg.rollout_steps, cfg.sigma, seed=cfg.seed * 10_007,
+                                           init_noise=cfg.init_noise, emphasis_seconds=cfg.emphasis_seconds,
+                                           emphasis_weight=cfg.emphasis_weight)
+    feats = features.build(cfg.features, cfg.kd, states, labels)
+
+    def fit(s, y, w):
+        if cfg.viper:  # resample in proportion to how much the action matters here
+            p = w * q_range_weights(teacher, s, cfg.q_grid)
+            idx = rng.choice(len(s), size=len(s), replace=True, p=p / p.sum())
+            s, y, w = s[idx], y[idx], np.ones(len(idx))
+        return _fit(cfg, feats, s, y, w, rng)
+
+    tree = fit(states, labels, weights)
+    info = {"samples": int(len(states)), "iterations": []}
+    if cfg.dagger_iters:
+        val_seed = 500_000 + cfg.seed * 1000
+        best, best_key, best_it = tree, None, 0
+        for it in range(cfg.dagger_iters + 1):
+            val = closed_loop_metrics(rollout(tree.predict, cfg.validation_episodes, plant.EPISODE_STEPS, val_seed),
+                                      plant.EPISODE_STEPS)
+            key = (val["success_rate"], val["mean_return"], -val["sign_switches_per_s_deadband"])
+            info["iterations"].append({"iteration": it, "samples": int(len(states)),
+                                       "validation_success": val["success_rate"],
+                                       "validation_return": val["mean_return"]})
+            if best_key is None or key > best_key:
+                best, best_key, best_it = tree, key, it
+            if it == cfg.dagger_iters or val["success_rate"] == 1.0:
+                break
+            # DAgger: states the student visits (with the same exploration noise), labelled by the teacher
+            traj = rollout(tree.predict, cfg.rollout_episodes, cfg.rollout_steps, seed=cfg.seed * 10_007 + 100_000 * (it + 1),
+                           init_noise=cfg.init_noise, action_noise=cfg.sigma)
+            new = traj.visited_states()
+            states = np.concatenate([states, new])
+            labels = np.concatenate([labels, teacher.act(new)])
+            weights = np.concatenate([weights, np.ones(len(new))])
+            tree = fit(states, labels, weights)
+        tree = best
+        info["selected_iteration"] = best_it
+    return tree, info
+
+
+def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int = 50) -> dict:
+    """Distil, evaluate beside the teacher, write out_dir/tree.json and out_dir/metrics.json."""
+    import torch
+
+    from treegen import tree as tree_mod
+    from treegen.evaluate import evaluate_policy, heldout_states, tree_summary, write_json
+    from treegen.teacher import SHIPPED_TEACHER, Teacher
+
+    torch.set_num_threads(1)
+    teacher_dir = Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER
+    teacher = Teacher(teacher_dir)
+    tree, info = distill(cfg, teacher)
+    heldout = heldout_states(teacher)
+    tree_m, _ = evaluate_policy(tree.predict, teacher, episodes, heldout=heldout)
+    tree_m.update(tree_summary(tree))
+    teacher_m, _ = evaluate_policy(teacher.act, teacher, episodes)
+    tree.provenance = {
+        "treegen_version": __version__,
+        "teacher": {"sha256": teacher.digest, "env_id": teacher.meta.get("env_id"), "seed": teacher.meta.get("seed"),
+                    "steps": teacher.meta.get("steps")},
+        "distill": dataclasses.asdict(cfg),
+        "data": info,
+        "metrics": tree_m,
+    }
+    metrics = {"tree": tree_m, "teacher": teacher_m}
+    out_dir = Path(out_dir)
+    tree_mod.save(tree, out_dir / "tree.json")
+    write_json(out_dir / "metrics.json", {**metrics, **{k: tree_m[k] for k in tree_m}})
+    return metrics

@@ -1,0 +1,43 @@
+"""Export a tree file as Python, C99 or an FMI 2.0 Co-Simulation FMU; the exporters read only the tree file.
+
+`export(tree_path, fmt, out_dir, name)` writes  py: <name>.py   c: <name>.c, <name>.h   fmu: <name>.fmu
+Everything is rendered (and the FMU compiled) before anything is written; each file is written atomically.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from treegen import tree as tree_mod
+from treegen.errors import TreegenError
+
+FORMATS = ("py", "c", "fmu")
+DEFAULT_NAME = "treegen_controller"
+
+
+def render(tree: tree_mod.Tree, fmt: str, name: str = DEFAULT_NAME, source: str = "tree file") -> dict[str, bytes]:
+    """File name -> bytes of one export, written nowhere."""
+    from treegen.export import c, fmu, ir, python
+
+    if fmt not in FORMATS:
+        raise TreegenError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    context = ir.lower(tree, name, source=source)
+    if fmt == "py":
+        return {k: v.encode() for k, v in python.render(context).items()}
+    if fmt == "c":
+        return {k: v.encode() for k, v in c.render(context).items()}
+    return {f"{name}.fmu": fmu.build(context)}
+
+
+def export(tree_path, fmt: str, out_dir, name: str = DEFAULT_NAME) -> list[Path]:
+    """Export the tree file at tree_path into out_dir; returns the paths written."""
+    tree_path, out_dir = Path(tree_path), Path(out_dir)
+    files = render(tree_mod.load(tree_path), fmt, name, source=str(tree_path))
+    if out_dir.exists() and not out_dir.is_dir():
+        raise TreegenError(f"{out_dir}: exists and is not a folder")
+    written = []
+    for file_name, data in files.items():
+        path = out_dir / file_name
+        tree_mod.atomic_write(path, data)
+        written.append(path)
+    return written

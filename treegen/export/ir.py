@@ -1,0 +1,150 @@
+"""Lower a Tree to the plain context every template renders: checked names, formatted numbers, a flat step list.
+
+The split rule of the tree file, float32(v) <= threshold, is emitted as the float64 test v <= bound with
+bound = float32_le_bound(threshold) (equivalent for every non-NaN v; proved in the tests and by
+treegen.verification.translation). NaN is routed without an extra test: `v <= bound` sends NaN right and
+`not v > bound` sends NaN left, so each node uses the form whose NaN branch is the node's `missing` side.
+Every bound is finite (float32_le_bound maps finite thresholds to finite float64s), so a threshold beyond
+the float32 range is folded into a finite bound and no `inf` literal is ever printed.
+"""
+
+from __future__ import annotations
+
+import math
+
+from treegen import __version__
+from treegen.export.formatting import identifier, number
+from treegen.tree import Tree, float32_le_bound
+
+
+def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
+    """The context dict for one tree exported under `name` (module name, C prefix, modelIdentifier)."""
+    identifier(name, "export name (--name)")
+    inputs = [identifier(n, f"{source}: field 'inputs[{i}]'") for i, n in enumerate(tree.inputs)]
+    identifier(tree.action_name, f"{source}: field 'action.name'")
+    if tree.action_name in inputs:
+        raise _clash(source, "action.name", tree.action_name)
+    for k, f in enumerate(tree.features):
+        identifier(f.name, f"{source}: field 'features[{k}].name'")
+
+    used_features = sorted({nd.feature for nd in tree.nodes if not nd.is_leaf})
+    feature_vars = _feature_variables(tree, inputs)
+    features = []
+    for k, f in enumerate(tree.features):
+        identity = _identity_input(f)
+        features.append({
+            "index": k, "name": f.name, "var": feature_vars[k], "used": k in used_features,
+            "identity": identity is not None,
+            "terms": _expression(f, inputs),
+            "definition": _definition(f, inputs),
+        })
+    used_inputs = sorted({i for k in used_features for i, _ in tree.features[k].terms})
+
+    nodes = []
+    for nd in tree.nodes:
+        if nd.is_leaf:
+            nodes.append({"id": nd.id, "leaf": True, "value": number(nd.value), "samples": nd.samples})
+        else:
+            nodes.append({"id": nd.id, "leaf": False, "feature": nd.feature, "feature_name": tree.features[nd.feature].name,
+                          "var": feature_vars[nd.feature], "threshold": number(nd.threshold),
+                          "bound": number(float32_le_bound(nd.threshold)), "missing_left": nd.missing_left,
+                          "missing": "left" if nd.missing_left else "right",
+                          "left": nd.left, "right": nd.right, "samples": nd.samples})
+    return {
+        "name": name,
+        "name_upper": name.upper(),
+        "tree_sha256": tree.sha256,
+        "treegen_version": __version__,
+        "inputs": [{"index": i, "name": n, "used": i in used_inputs} for i, n in enumerate(inputs)],
+        "n_inputs": len(inputs),
+        "any_input_used": bool(used_inputs),
+        "features": features,
+        "n_features": len(features),
+        "nodes": nodes,
+        "n_nodes": len(nodes),
+        "n_leaves": len(tree.leaves),
+        "depth": tree.depth,
+        "max_path": tree.depth + 1,
+        "steps": _steps(tree, nodes),
+        "action": {"name": tree.action_name, "low": number(tree.action_low), "high": number(tree.action_high)},
+    }
+
+
+def _clash(source: str, field: str, name: str):
+    from treegen.errors import TreegenError
+
+    return TreegenError(f"{source}: field '{field}': {name!r} is also the name of an input; rename one of them")
+
+
+def _identity_input(f):
+    """The input index when a feature is exactly one input (bias 0, coefficient 1), else None."""
+    if f.bias == 0.0 and len(f.terms) == 1 and f.terms[0][1] == 1.0:
+        return f.terms[0][0]
+    return None
+
+
+def _feature_variables(tree: Tree, inputs: list[str]) -> list[str]:
+    """The local variable holding each feature: the input itself for an identity feature, else its name
+    (suffixed with '_feature' until it clashes with no input or other feature variable)."""
+    taken = set(inputs)
+    out = []
+    for f in tree.features:
+        identity = _identity_input(f)
+        if identity is not None:
+            out.append(inputs[identity])
+            continue
+        var = f.name
+        while var in taken:
+            var = var + "_feature"
+        identifier(var, f"feature variable for {f.name!r}")
+        taken.add(var)
+        out.append(var)
+    return out
+
+
+def _expression(f, inputs: list[str]) -> list[dict]:
+    """The feature as terms rendered left to right: bias + c1*x1 + c2*x2 ..., in the file's order.
+
+    A zero bias is left out and a coefficient of +-1 prints no multiplication; both change no comparison
+    (at most the sign of a zero), which the translation validation proves for the emitted code.
+    Each term: op ('' for the first, '+' or '-'), coef (formatted magnitude or None for 1), input.
+    """
+    terms = []
+    if f.bias != 0.0:
+        terms.append({"op": "", "coef": None, "constant": number(f.bias), "input": None})
+    for i, c in f.terms:
+        negative = math.copysign(1.0, c) < 0.0
+        if not terms:  # the first printed term carries its own sign
+            op = "-" if negative else ""
+        else:
+            op = "-" if negative else "+"
+        magnitude = -c if negative else c
+        terms.append({"op": op, "coef": None if magnitude == 1.0 else number(magnitude), "constant": None,
+                      "input": inputs[i]})
+    return terms
+
+
+def _definition(f, inputs: list[str]) -> dict:
+    """The feature exactly as the tree file states it, for comments: bias and every (coefficient, input)."""
+    return {"bias": number(f.bias), "terms": [{"coef": number(c), "input": inputs[i]} for i, c in f.terms]}
+
+
+def _steps(tree: Tree, nodes: list[dict]) -> list[dict]:
+    """The tree in pre-order as a flat list of if / else / end / leaf steps, each with its nesting depth."""
+    steps = []
+    stack = [("visit", 0, 0)]
+    while stack:
+        kind, nid, depth = stack.pop()
+        node = nodes[nid]
+        if kind == "visit" and node["leaf"]:
+            steps.append({"kind": "leaf", "depth": depth, "node": node})
+        elif kind == "visit":
+            steps.append({"kind": "if", "depth": depth, "node": node})
+            # pushed in reverse: left subtree, else, right subtree, end
+            stack.append(("end", nid, depth))
+            stack.append(("visit", node["right"], depth + 1))
+            stack.append(("else", nid, depth))
+            stack.append(("visit", node["left"], depth + 1))
+        else:
+            steps.append({"kind": kind, "depth": depth, "node": node})
+    return steps

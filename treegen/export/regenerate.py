@@ -1,0 +1,44 @@
+"""Regenerate generated/ from generated/tree.json: the default controller in all three formats.
+
+    python -m treegen.export.regenerate [--dir generated]
+
+writes <dir>/py/treegen_controller.py, <dir>/c/treegen_controller.{c,h}, <dir>/fmu/treegen_controller.fmu.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from treegen.errors import TreegenError
+from treegen.export import DEFAULT_NAME, FORMATS, export
+from treegen.tree import TreeFileError
+
+GENERATED = Path(__file__).resolve().parents[2] / "generated"
+
+
+def regenerate(directory: Path = GENERATED, name: str = DEFAULT_NAME) -> list[Path]:
+    """Export <directory>/tree.json into <directory>/<format>/ for every format."""
+    directory = Path(directory)
+    written = []
+    for fmt in FORMATS:
+        written += export(directory / "tree.json", fmt, directory / fmt, name=name)
+    return written
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m treegen.export.regenerate", description=__doc__.splitlines()[0])
+    p.add_argument("--dir", type=Path, default=GENERATED, help="the folder holding tree.json (default: generated/)")
+    a = p.parse_args(argv)
+    try:
+        for path in regenerate(a.dir):
+            print(path)
+    except (TreegenError, TreeFileError) as e:
+        print(f"treegen: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

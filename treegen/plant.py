@@ -1,0 +1,70 @@
+"""The plant's facts in one place: MuJoCo InvertedPendulum-v5, its observation, action and failure rule."""
+
+from __future__ import annotations
+
+import numpy as np
+
+ENV_ID = "InvertedPendulum-v5"
+OBS_NAMES = ("x", "theta", "x_dot", "theta_dot")
+ACTION_NAME = "force"
+ACTION_LOW = -3.0
+ACTION_HIGH = 3.0
+CONTROL_PERIOD = 0.04  # s: frame_skip 2 x timestep 0.02
+THETA_LIMIT = 0.2  # rad: the episode fails beyond it
+EPISODE_STEPS = 1000
+RESET_NOISE = 0.01
+
+
+def make_env():
+    """One unwrapped gymnasium InvertedPendulum-v5 (no wrappers: they cost more than the physics)."""
+    import gymnasium as gym
+
+    return gym.make(ENV_ID).unwrapped
+
+
+def failed(obs: np.ndarray) -> np.ndarray:
+    """Gymnasium's termination rule, vectorised over rows of observations."""
+    obs = np.atleast_2d(obs)
+    return ~np.isfinite(obs).all(axis=1) | (np.abs(obs[:, 1]) > THETA_LIMIT)
+
+
+class PlantBatch:
+    """Several independent pendulums stepped in lockstep, so a policy can act on all of them at once."""
+
+    def __init__(self, n: int, init_noise: float = RESET_NOISE):
+        self.envs = [make_env() for _ in range(n)]
+        self.init_noise = float(init_noise)
+        self.alive = np.ones(n, dtype=bool)
+        self.obs = np.zeros((n, len(OBS_NAMES)))
+
+    def reset(self, seeds) -> np.ndarray:
+        """Reset episode i with seed seeds[i]; the state is drawn uniformly in +-init_noise around upright."""
+        for i, (env, seed) in enumerate(zip(self.envs, seeds)):
+            env.reset(seed=int(seed))
+            if self.init_noise != RESET_NOISE:
+                rng = np.random.default_rng(int(seed))
+                q = rng.uniform(-self.init_noise, self.init_noise, size=env.model.nq)
+                v = rng.uniform(-self.init_noise, self.init_noise, size=env.model.nv)
+                env.set_state(env.init_qpos + q, env.init_qvel + v)
+            self.obs[i] = env._get_obs()
+        self.alive[:] = True
+        return self.obs.copy()
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray]:
+        """Apply one force per pendulum for one control period; returns (obs, reward) and updates alive."""
+        actions = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1), ACTION_LOW, ACTION_HIGH)
+        reward = np.zeros(len(self.envs))
+        for i in np.flatnonzero(self.alive):
+            obs, r, terminated, _, _ = self.envs[i].step(actions[i : i + 1])
+            self.obs[i] = obs
+            reward[i] = r
+            if terminated:
+                self.alive[i] = False
+        return self.obs.copy(), reward
+
+    def apply_push(self, i: int, qfrc: np.ndarray) -> None:
+        """Add a generalised force [cart, hinge] to pendulum i for its next step (a push)."""
+        self.envs[i].data.qfrc_applied[:] = qfrc
+
+    def clear_push(self, i: int) -> None:
+        self.envs[i].data.qfrc_applied[:] = 0.0

@@ -1,0 +1,246 @@
+"""The report's figures, drawn with matplotlib's Agg canvas (no pyplot, no global backend) as PNG and SVG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib import colormaps, rc_context
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+
+from treegen import plant
+from treegen.report import views
+
+TEACHER_COLOUR = "#1f77b4"  # blue, as in the paper's control-effort figure
+TREE_COLOUR = "#ff7f0e"  # orange
+FORCE_CMAP = "coolwarm"  # force from action low (blue) to high (red)
+DPI = 100
+# name -> (width, height) in inches; the PNG is exactly DPI times this
+SIZES = {
+    "fidelity": (7.0, 6.0),
+    "steady_state": (11.0, 4.5),
+    "control_effort": (11.0, 6.5),
+    "decision_boundary": (11.0, 9.0),
+    "learning_curve": (8.0, 4.5),
+    "tree_diagram": (18.0, 7.5),
+}
+# name -> (title, caption) for the summary page
+CAPTIONS = {
+    "fidelity": ("Behavioural fidelity",
+                 "Teacher action against tree action on the same held-out states. Shading: how many states fall in "
+                 "each hexagon (log scale); dashed: 1:1 agreement; orange lines: the tree's leaf values, the only "
+                 "actions it can output, so its points lie on these horizontal bands."),
+    "steady_state": ("Steady-state distribution",
+                     "Pole angle and cart position over every closed-loop step after the reset transient, teacher "
+                     "(blue) and tree (orange), episodes started from the same seeds."),
+    "control_effort": ("Control effort over time",
+                       "The force of the teacher and of the tree, each driving the plant in its own closed-loop "
+                       "rollout from the same initial state. The legend gives each one's sign switches per second."),
+    "decision_boundary": ("Decision-boundary map",
+                          "The tree's force over pole angle and angular velocity with the cart state held at the "
+                          "values above each panel. Black lines: where a feature that mixes the angle and its rate "
+                          "(pole_urgency) equals one of the tree's thresholds, its coefficients read from the tree "
+                          "file. Green: the tree's first closed-loop episode."),
+    "learning_curve": ("Teacher learning curve", "The TD3 teacher's mean evaluation return during training, "
+                                                 "from its training log."),
+    "tree_diagram": ("The tree", "Every node of the tree: tests coloured by the feature they read, the top levels "
+                                 "labelled with their test, leaves coloured by the force they output. The full "
+                                 "rule listing is rules.txt."),
+}
+_RC = {"svg.hashsalt": "treegen-report", "font.size": 10, "axes.grid": True, "grid.alpha": 0.3,
+       "axes.titlesize": 11, "legend.fontsize": 9, "legend.framealpha": 0.9}
+_FONT = {"small": 7, "tiny": 6}
+
+
+def _figure(name: str) -> Figure:
+    fig = Figure(figsize=SIZES[name], dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
+    """PNG and SVG of one figure; both are byte-for-byte reproducible (no dates, a fixed SVG id salt)."""
+    paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
+    fig.savefig(paths[0], dpi=DPI, metadata={"Software": None})
+    fig.savefig(paths[1], metadata={"Date": None, "Creator": None})
+    return paths
+
+
+def _force_label(gear: float) -> str:
+    return f"force command u (slider force {gear:g}·u N)"
+
+
+def fidelity(view: dict, out_dir: Path, gear: float) -> list[Path]:
+    """Teacher against tree on the same held-out states: density, the 1:1 line and the tree's leaf levels."""
+    fig = _figure("fidelity")
+    ax = fig.add_subplot()
+    lo, hi = view["low"], view["high"]
+    pad = 0.05 * (hi - lo)
+    for k, level in enumerate(view["levels"]):
+        ax.axhline(level, color=TREE_COLOUR, lw=0.6, alpha=0.35, zorder=1,
+                   label=f"tree leaf levels ({len(view['levels'])})" if k == 0 else None)
+    hb = ax.hexbin(view["teacher"], view["tree"], gridsize=60, bins="log", cmap="Blues", mincnt=1,
+                   extent=(lo - pad, hi + pad, lo - pad, hi + pad), zorder=2)
+    ax.plot([lo, hi], [lo, hi], color="black", lw=1.0, ls="--", zorder=3, label="1:1 agreement")
+    ax.set_xlim(lo - pad, hi + pad)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"teacher (TD3) {_force_label(gear)}")
+    ax.set_ylabel(f"tree {_force_label(gear)}")
+    ax.set_title(f"Behavioural fidelity on {len(view['teacher'])} held-out states")
+    fig.colorbar(hb, ax=ax, label="states per hexagon", shrink=0.8)
+    ax.legend(loc="upper left")
+    return _save(fig, out_dir, "fidelity")
+
+
+def steady_state(view: dict, out_dir: Path) -> list[Path]:
+    """Histograms of the pole angle and the cart position after the transient, teacher and tree."""
+    fig = _figure("steady_state")
+    axes = fig.subplots(1, 2)
+    for ax, key, label, unit, limit in ((axes[0], "theta", "pole angle θ [rad]", "rad", plant.THETA_LIMIT),
+                                        (axes[1], "x", "cart position x [m]", "m", None)):
+        both = np.concatenate([view["teacher"][key], view["tree"][key]])
+        span = max(float(np.max(np.abs(both))) if both.size else 0.0, 1e-6)
+        bins = np.linspace(-span * 1.05, span * 1.05, 81)
+        for who, colour in (("teacher", TEACHER_COLOUR), ("tree", TREE_COLOUR)):
+            values = view[who][key]
+            ax.hist(values, bins=bins, density=True, color=colour, alpha=0.55, label=f"{who} ({len(values)} steps)")
+        if limit is not None and limit <= span * 1.05:
+            for s in (-1, 1):
+                ax.axvline(s * limit, color="crimson", lw=1, ls=":", label="failure |θ| = 0.2 rad" if s > 0 else None)
+        ax.set_xlabel(label)
+        ax.set_ylabel(f"probability density [1/{unit}]")
+        ax.legend(loc="upper right")
+    axes[0].set_title(f"Steady-state pole angle (after the first {view['skip_s']:g} s)")
+    axes[1].set_title("Steady-state cart position")
+    return _save(fig, out_dir, "steady_state")
+
+
+def control_effort(view: dict, out_dir: Path, gear: float) -> list[Path]:
+    """Force over time in two independent closed-loop episodes (same seed): the whole episode and a close-up."""
+    fig = _figure("control_effort")
+    full, zoom = fig.subplots(2, 1)
+    window = 4.0  # s: a close-up long enough to show several limit cycles
+    end = min(len(view[who]["t"]) for who in ("teacher", "tree")) * view["dt"]  # both episodes reach here
+    for who, colour in (("teacher", TEACHER_COLOUR), ("tree", TREE_COLOUR)):
+        v = view[who]
+        label = f"{who}: {v['switches_per_s']:.3g} sign switches/s"
+        full.step(v["t"], v["force"], where="post", color=colour, lw=0.8, label=label)
+        keep = (v["t"] >= end - window) & (v["t"] < end)
+        zoom.step(v["t"][keep], v["force"][keep], where="post", color=colour, lw=1.2, marker=".", ms=3, label=label)
+    for ax in (full, zoom):
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("u")
+        ax.legend(loc="upper right")
+    full.set_title(f"Control effort, {_force_label(gear)}: independent closed-loop rollouts")
+    zoom.set_title(f"Close-up {max(0.0, end - window):g} to {end:g} s, one marker per control period "
+                   f"({view['dt'] * 1000:g} ms)")
+    return _save(fig, out_dir, "control_effort")
+
+
+def decision_boundary(view: dict, out_dir: Path, gear: float) -> list[Path]:
+    """The tree's force over (theta, theta_dot) at a few cart states, with its switching lines drawn over it."""
+    fig = _figure("decision_boundary")
+    panels = view["panels"]
+    cols = 2 if len(panels) > 1 else 1
+    rows = (len(panels) + cols - 1) // cols
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True)).ravel()
+    norm = Normalize(view["low"], view["high"])
+    mesh = None
+    for k, (ax, p) in enumerate(zip(axes, panels)):
+        mesh = ax.pcolormesh(p.theta, p.theta_dot, p.force, cmap=FORCE_CMAP, norm=norm, shading="nearest",
+                             rasterized=True)
+        for j, line in enumerate(p.lines):
+            ax.plot(line["theta"], line["theta_dot"], color="black", lw=0.5, alpha=0.6,
+                    label=f"{line['feature']} = threshold ({len(p.lines)} lines)" if j == 0 else None)
+        if k == 0:
+            th, thd = view["trajectory"]
+            ax.plot(th, thd, color="#2ca02c", lw=0.6, alpha=0.7, label="tree closed loop, episode 1 (any x, x_dot)")
+        ax.set_xlim(p.theta[0], p.theta[-1])
+        ax.set_ylim(p.theta_dot[0], p.theta_dot[-1])
+        held = ", ".join(f"{name} = {value:g}" for name, value in p.cart.items())
+        ax.set_title(held or "the tree reads no cart state")
+        ax.set_xlabel("pole angle θ [rad]")
+        ax.set_ylabel("pole angular velocity θ̇ [rad/s]")
+        ax.label_outer()
+        ax.grid(False)
+        if k == 0 and (p.lines or len(view["trajectory"][0])):
+            ax.legend(loc="upper right", fontsize=_FONT["small"])
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    fig.colorbar(mesh, ax=axes.tolist(), label=f"tree {_force_label(gear)}", shrink=0.8)
+    fig.suptitle("Decision-boundary map: the tree's force over the pole's phase plane")
+    return _save(fig, out_dir, "decision_boundary")
+
+
+def learning_curve(view: dict, out_dir: Path) -> list[Path]:
+    fig = _figure("learning_curve")
+    ax = fig.add_subplot()
+    ax.plot(view["step"], view["return"], color=TEACHER_COLOUR, marker="o", ms=3, lw=1.2,
+            label="mean evaluation return")
+    ax.axhline(view["target"], color="black", ls="--", lw=0.8, label=f"maximum return {view['target']:g}")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episode return (steps balanced)")
+    ax.set_title("Teacher (TD3) learning curve")
+    ax.legend(loc="upper left")
+    return _save(fig, out_dir, "learning_curve")
+
+
+def tree_diagram(tree, layout: dict, out_dir: Path, label_depth: int = 4) -> list[Path]:
+    """The whole tree: leaves coloured by their action, the top levels labelled with their tests."""
+    fig = _figure("tree_diagram")
+    ax = fig.add_subplot()
+    norm = Normalize(tree.action_low, tree.action_high)
+    cmap = colormaps[FORCE_CMAP]
+    feature_colours = colormaps["tab10"]
+    for nd in tree.nodes:
+        if not nd.is_leaf:
+            x, d = layout[nd.id]
+            for child in (nd.left, nd.right):
+                cx, cd = layout[child]
+                ax.plot([x, cx], [-d, -cd], color="0.6", lw=0.6, zorder=1)
+    leaves = [nd for nd in tree.nodes if nd.is_leaf]
+    sc = ax.scatter([layout[nd.id][0] for nd in leaves], [-layout[nd.id][1] for nd in leaves],
+                    c=[nd.value for nd in leaves], cmap=cmap, norm=norm, marker="s", s=28, edgecolors="0.3",
+                    linewidths=0.3, zorder=3)
+    used = sorted({nd.feature for nd in tree.nodes if not nd.is_leaf})
+    for f in used:
+        inner = [nd for nd in tree.nodes if not nd.is_leaf and nd.feature == f]
+        ax.scatter([layout[nd.id][0] for nd in inner], [-layout[nd.id][1] for nd in inner], s=14,
+                   color=feature_colours(f % 10), zorder=2, label=f"test on {tree.features[f].name}")
+    for nd in tree.nodes:
+        x, d = layout[nd.id]
+        if not nd.is_leaf and d <= label_depth:
+            ax.annotate(f"{tree.features[nd.feature].name}\n≤ {nd.threshold:.4g}", (x, -d), ha="center",
+                        va="center", fontsize=_FONT["small"] if d < label_depth else _FONT["tiny"], zorder=4,
+                        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": feature_colours(nd.feature % 10),
+                              "lw": 0.8})
+    ax.set_yticks([-d for d in range(tree.depth + 1)], [str(d) for d in range(tree.depth + 1)])
+    ax.set_ylabel("depth")
+    ax.set_xticks([])
+    ax.grid(False)
+    ax.margins(x=0.01, y=0.06)
+    ax.set_title(f"The tree: {len(leaves)} leaves, depth {tree.depth}; a test's left branch is 'yes' (≤), "
+                 f"leaves coloured by their force (sha256 {tree.sha256[:12]})")
+    ax.legend(loc="upper left", fontsize=_FONT["small"], ncols=1, title="internal nodes", title_fontsize=_FONT["small"])
+    fig.colorbar(sc, ax=ax, label="leaf force command u", shrink=0.8, pad=0.01)
+    return _save(fig, out_dir, "tree_diagram")
+
+
+def draw_all(tree, traces: dict, out_dir: Path, gear: float) -> dict[str, list[Path]]:
+    """Every figure into out_dir; name -> its files. A figure whose data is absent is left out."""
+    out = {}
+    with rc_context(_RC):
+        out["fidelity"] = fidelity(views.fidelity_view(tree, traces), out_dir, gear)
+        out["steady_state"] = steady_state(views.steady_state_view(traces), out_dir)
+        out["control_effort"] = control_effort(views.effort_view(traces), out_dir, gear)
+        boundary = views.boundary_view(tree, traces)
+        if boundary["panels"]:
+            out["decision_boundary"] = decision_boundary(boundary, out_dir, gear)
+        curve = views.curve_view(traces)
+        if curve is not None:
+            out["learning_curve"] = learning_curve(curve, out_dir)
+        out["tree_diagram"] = tree_diagram(tree, views.tree_layout(tree), out_dir)
+    return out

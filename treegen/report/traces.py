@@ -1,0 +1,116 @@
+"""The report's input: the traces dict of numpy arrays, checked once, and the closed-loop numbers read from it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from treegen import plant
+from treegen.errors import TreegenError
+
+STEADY_AFTER_S = 2.0  # s: the transient after a reset that the steady-state plots leave out
+
+# key -> (shape as a pattern of named dimensions, may be empty)
+TRACE_KEYS = {
+    "fidelity_states": (("n", "obs"), False),
+    "fidelity_teacher": (("n",), False),
+    "fidelity_tree": (("n",), False),
+    "teacher_obs": (("E", "T+1", "obs"), False),
+    "teacher_act": (("E", "T"), False),
+    "tree_obs": (("E", "T+1", "obs"), False),
+    "tree_act": (("E", "T"), False),
+    "curve_step": (("k",), True),
+    "curve_return": (("k",), True),
+    "dt": ((), False),
+}
+
+
+def check_traces(traces: dict) -> dict:
+    """The traces as float64 arrays with consistent shapes; a missing key or a wrong shape is a TreegenError."""
+    if not isinstance(traces, dict):
+        raise TreegenError(f"traces: expected a dict of arrays, got {type(traces).__name__}")
+    out, dims = {}, {"obs": len(plant.OBS_NAMES)}
+    for key, (pattern, may_be_empty) in TRACE_KEYS.items():
+        if key not in traces:
+            raise TreegenError(f"traces: missing key {key!r}")
+        a = np.asarray(traces[key], dtype=np.float64)
+        if a.ndim != len(pattern):
+            raise TreegenError(f"traces[{key!r}]: expected {len(pattern)} dimensions {pattern}, got shape {a.shape}")
+        for size, name in zip(a.shape, pattern):
+            base = name[:-2] if name.endswith("+1") else name
+            want = size - 1 if name.endswith("+1") else size
+            if dims.setdefault(base, want) != want:
+                raise TreegenError(f"traces[{key!r}]: shape {a.shape} does not match {pattern} with "
+                                   f"{base} = {dims[base]}")
+        if a.size == 0 and not may_be_empty:
+            raise TreegenError(f"traces[{key!r}]: is empty")
+        out[key] = a
+    dt = float(out["dt"])
+    if not (math.isfinite(dt) and dt > 0):
+        raise TreegenError(f"traces['dt']: must be a positive number of seconds, got {dt}")
+    return out
+
+
+def tree_states(tree, obs: np.ndarray) -> np.ndarray:
+    """Plant observations (..., 4) reordered into the tree's input order (the tree names its inputs)."""
+    missing = [name for name in tree.inputs if name not in plant.OBS_NAMES]
+    if missing:
+        raise TreegenError(f"tree inputs {missing} are not plant observations {list(plant.OBS_NAMES)}: "
+                           "the report runs the tree on the pendulum")
+    return obs[..., [plant.OBS_NAMES.index(name) for name in tree.inputs]]
+
+
+def valid_steps(act_row: np.ndarray) -> int:
+    """How many actions an episode took before its NaN padding."""
+    nan = np.flatnonzero(np.isnan(act_row))
+    return int(nan[0]) if len(nan) else len(act_row)
+
+
+def sign_switches_per_s(act_row: np.ndarray, dt: float) -> float:
+    """Sign changes of one episode's force per second of simulated time; exact zeros carry no sign."""
+    u = act_row[: valid_steps(act_row)]
+    s = np.sign(u)
+    s = s[s != 0]
+    return float(np.count_nonzero(s[1:] != s[:-1]) / (len(u) * dt)) if len(u) else 0.0
+
+
+def steady_slice(steps: int, dt: float) -> slice:
+    """The observation indices past the reset transient (at most half of an episode is left out)."""
+    return slice(min(int(round(STEADY_AFTER_S / dt)), steps // 2), None)
+
+
+def closed_loop_metrics(obs: np.ndarray, act: np.ndarray, dt: float) -> dict:
+    """Success, return, excursions and chattering of E episodes, read from their arrays alone."""
+    steps = act.shape[1]
+    lengths = np.array([valid_steps(row) for row in act])
+    failed = np.array([bool(plant.failed(o[1 : n + 1]).any()) for o, n in zip(obs, lengths)])
+    # a step earns reward 1 unless it ends in failure (gymnasium InvertedPendulum-v5)
+    returns = lengths - failed
+    return {
+        "episodes": int(len(act)),
+        "steps": int(steps),
+        "success_rate": float(np.mean((lengths >= steps) & ~failed)),
+        "mean_return": float(np.mean(returns)),
+        "max_abs_theta": float(np.nanmax(np.abs(obs[..., 1]))),
+        "max_abs_x": float(np.nanmax(np.abs(obs[..., 0]))),
+        "sign_switches_per_s": float(np.mean([sign_switches_per_s(row, dt) for row in act])),
+    }
+
+
+def fidelity_metrics(pred: np.ndarray, target: np.ndarray) -> dict:
+    """Action MSE and R^2 of the tree against the teacher on the held-out states."""
+    mse = float(np.mean((pred - target) ** 2))
+    ss_tot = float(np.sum((target - target.mean()) ** 2))
+    return {"mse": mse, "r2": 1.0 - float(np.sum((pred - target) ** 2)) / ss_tot if ss_tot > 0 else None}
+
+
+def metrics_from_traces(tree, traces: dict) -> dict:
+    """The teacher-against-tree table when the caller passes none: every number is read from the traces."""
+    dt = float(traces["dt"])
+    teacher = closed_loop_metrics(traces["teacher_obs"], traces["teacher_act"], dt)
+    teacher.update({"mse": None, "r2": None, "depth": None, "leaves": None})
+    tree_m = closed_loop_metrics(traces["tree_obs"], traces["tree_act"], dt)
+    tree_m.update(fidelity_metrics(traces["fidelity_tree"], traces["fidelity_teacher"]))
+    tree_m.update({"depth": tree.depth, "leaves": len(tree.leaves)})
+    return {"teacher": teacher, "tree": tree_m}

@@ -1,0 +1,108 @@
+"""Ablation sweeps: each (setting, data seed) cell is one distil-and-evaluate, run in parallel through joblib.
+
+joblib's backend is pluggable, so `with joblib.parallel_config(backend="dask"):` spreads a large sweep over a cluster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from treegen.distill import DistillConfig
+
+_TEACHERS: dict = {}
+
+ABLATION = [
+    ("default (pole_urgency Kd 0.2, sigma 0.5, DAgger up to 8, depth 7)", {}),
+    ("raw features", {"features": "raw"}),
+    ("teacher_projection", {"features": "teacher_projection"}),
+    ("teacher_projection, depth 2", {"features": "teacher_projection", "max_depth": 2}),
+    ("no DAgger", {"dagger_iters": 0}),
+    ("no DAgger, sigma 1.0", {"dagger_iters": 0, "sigma": 1.0}),
+    ("sigma 0.2", {"sigma": 0.2}),
+    ("sigma 1.0", {"sigma": 1.0}),
+    ("Kd 0.13", {"kd": 0.13}),
+    ("depth 5", {"max_depth": 5}),
+    ("depth 3", {"max_depth": 3}),
+    ("VIPER Q-weighted resampling", {"viper": True}),
+]
+
+
+def _teacher(teacher_dir):
+    import torch
+
+    from treegen.teacher import SHIPPED_TEACHER, Teacher
+
+    torch.set_num_threads(1)
+    key = str(teacher_dir or SHIPPED_TEACHER)
+    if key not in _TEACHERS:
+        _TEACHERS[key] = Teacher(teacher_dir or SHIPPED_TEACHER)
+    return _TEACHERS[key]
+
+
+def run_cell(overrides: dict, seed: int, episodes: int, teacher_dir=None) -> dict:
+    """Distil with one setting and data seed, then evaluate closed-loop on the standard evaluation seeds."""
+    from treegen.distill import distill
+    from treegen.evaluate import EVAL_SEED, closed_loop_metrics
+    from treegen.rollouts import rollout
+
+    teacher = _teacher(teacher_dir)
+    if overrides.get("policy") == "teacher":
+        m = closed_loop_metrics(rollout(teacher.act, episodes, seed=EVAL_SEED), 1000)
+        return {**m, "leaves": None, "depth": None, "seed": seed}
+    tree, _ = distill(DistillConfig(seed=seed, **overrides), teacher)
+    m = closed_loop_metrics(rollout(tree.predict, episodes, seed=EVAL_SEED), 1000)
+    return {**m, "leaves": len(tree.leaves), "depth": tree.depth, "seed": seed}
+
+
+def run_sweep(out_dir: Path, grid: str = "ablation", seeds: int = 5, episodes: int = 50, jobs: int = -1,
+              teacher_dir=None) -> str:
+    """Run the grid, write sweep.json and sweep.md into out_dir, return the markdown table."""
+    from joblib import Parallel, delayed
+
+    from treegen.evaluate import write_json
+    from treegen.tree import atomic_write
+
+    rows = [("teacher (TD3)", {"policy": "teacher"})] + (ABLATION if grid == "ablation" else ABLATION[:1])
+    cells = [(name, ov, s) for name, ov in rows for s in (range(1) if ov.get("policy") else range(seeds))]
+    results = Parallel(n_jobs=jobs, verbose=0)(delayed(run_cell)(ov, s, episodes, teacher_dir) for _, ov, s in cells)
+    table: dict = {}
+    for (name, ov, s), r in zip(cells, results):
+        table.setdefault(name, {"name": name, "overrides": ov, "cells": []})["cells"].append(r)
+    out_dir = Path(out_dir)
+    write_json(out_dir / "sweep.json", {"grid": grid, "seeds": seeds, "episodes": episodes,
+                                        "defaults": dataclasses.asdict(DistillConfig()), "rows": list(table.values())})
+    md = format_markdown(list(table.values()), grid, episodes)
+    atomic_write(out_dir / "sweep.md", md.encode())
+    return md
+
+
+def format_markdown(rows: list, grid: str, episodes: int) -> str:
+    """The sweep as a markdown table: per seed for default-seeds, per setting for the ablation."""
+    if grid == "default-seeds":
+        lines = ["| data seed | success | mean return | max abs theta (rad) | max abs x (m) | switches/s (deadband) | "
+                 "leaves | depth |", "|---|---|---|---|---|---|---|---|"]
+        for row in rows:
+            for c in row["cells"]:
+                seed = "teacher" if row["overrides"].get("policy") else str(c["seed"])
+                leaves = "-" if c["leaves"] is None else c["leaves"]
+                depth = "-" if c["depth"] is None else c["depth"]
+                lines.append(f"| {seed} | {c['success_rate']:.0%} | {c['mean_return']:.1f} | {c['max_abs_theta']:.3f} | "
+                             f"{c['max_abs_x']:.3f} | {c['sign_switches_per_s']:.1f} "
+                             f"({c['sign_switches_per_s_deadband']:.1f}) | {leaves} | {depth} |")
+        return "\n".join(lines) + "\n"
+    lines = [f"| setting | seeds at 100% ({episodes} episodes) | mean success | leaves | max abs theta (rad) | "
+             "max abs x (m) | switches/s (deadband) |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        cs = row["cells"]
+        full = sum(c["success_rate"] == 1.0 for c in cs)
+        leaves = [c["leaves"] for c in cs if c["leaves"] is not None]
+        mean = lambda key: np.mean([c[key] for c in cs])  # noqa: E731
+        median = lambda key: np.median([c[key] for c in cs])  # noqa: E731
+        lines.append(f"| {row['name']} | {full}/{len(cs)} | {mean('success_rate'):.1%} | "
+                     f"{f'{np.mean(leaves):.0f}' if leaves else '-'} | {median('max_abs_theta'):.3f} | "
+                     f"{median('max_abs_x'):.3f} | {mean('sign_switches_per_s'):.1f} "
+                     f"({mean('sign_switches_per_s_deadband'):.1f}) |")
+    return "\n".join(lines) + "\n\nmax abs theta and x: median over seeds of the largest excursion in any episode.\n"

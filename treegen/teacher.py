@@ -1,0 +1,270 @@
+"""The TD3 teacher, CleanRL-style (td3_continuous_action), read top to bottom; one env, no vector wrapper."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from treegen import plant
+from treegen.errors import TreegenError
+
+SHIPPED_TEACHER = Path(__file__).parent / "data" / "teacher"
+
+
+@dataclass
+class TD3Config:
+    """Hyperparameters: the paper's (lr, batch, 256-256, sigma 0.1) and CleanRL's defaults for the rest."""
+
+    seed: int = 1
+    total_timesteps: int = 200_000
+    learning_rate: float = 3e-4
+    buffer_size: int = 1_000_000
+    gamma: float = 0.99
+    tau: float = 0.005
+    batch_size: int = 256
+    policy_noise: float = 0.2
+    exploration_noise: float = 0.1
+    learning_starts: int = 25_000
+    policy_frequency: int = 2
+    noise_clip: float = 0.5
+    hidden: int = 256
+    eval_every: int = 1000
+    eval_episodes: int = 10
+    target_return: float = 1000.0  # stop early once deterministic evaluation reaches it on every episode
+    torch_threads: int = 1  # 2 threads were 18x slower on 2-core machines
+
+
+class QNetwork(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 256):
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim + act_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc3 = nn.Linear(hidden, 1)
+
+    def forward(self, x, a):
+        x = torch.cat([x, a], 1)
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        return self.fc3(x)
+
+
+class Actor(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, low: float, high: float, hidden: int = 256):
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc_mu = nn.Linear(hidden, act_dim)
+        self.register_buffer("action_scale", torch.tensor([(high - low) / 2.0], dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor([(high + low) / 2.0], dtype=torch.float32))
+
+    def forward(self, x):
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
+
+
+class ReplayBuffer:
+    def __init__(self, size: int, obs_dim: int, act_dim: int):
+        self.obs = np.zeros((size, obs_dim), np.float32)
+        self.next_obs = np.zeros((size, obs_dim), np.float32)
+        self.actions = np.zeros((size, act_dim), np.float32)
+        self.rewards = np.zeros((size, 1), np.float32)
+        self.dones = np.zeros((size, 1), np.float32)
+        self.size, self.pos, self.full = size, 0, False
+
+    def add(self, obs, next_obs, action, reward, done):
+        i = self.pos
+        self.obs[i], self.next_obs[i], self.actions[i] = obs, next_obs, action
+        self.rewards[i], self.dones[i] = reward, done
+        self.pos = (self.pos + 1) % self.size
+        self.full = self.full or self.pos == 0
+
+    def sample(self, rng: np.random.Generator, n: int):
+        idx = rng.integers(0, self.size if self.full else self.pos, size=n)
+        return tuple(torch.from_numpy(a[idx]) for a in (self.obs, self.actions, self.next_obs, self.rewards, self.dones))
+
+
+def evaluate_actor(actor: Actor, episodes: int, seed: int) -> list[float]:
+    """Deterministic returns of the actor (no noise), all episodes stepped in lockstep."""
+    batch = plant.PlantBatch(episodes)
+    obs = batch.reset([seed + i for i in range(episodes)])
+    returns = np.zeros(episodes)
+    for _ in range(plant.EPISODE_STEPS):
+        if not batch.alive.any():
+            break
+        with torch.no_grad():
+            act = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()[:, 0]
+        alive = batch.alive.copy()
+        obs, r = batch.step(act)
+        returns += r * alive
+    return returns.tolist()
+
+
+def train(cfg: TD3Config, out_dir: Path, progress: bool = True) -> dict:
+    """Train TD3 until deterministic evaluation returns target_return on every episode; save to out_dir."""
+    torch.set_num_threads(cfg.torch_threads)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    torch.backends.cudnn.deterministic = True
+    rng = np.random.default_rng(cfg.seed)
+
+    env = plant.make_env()
+    obs_dim, act_dim = len(plant.OBS_NAMES), 1
+    low, high = plant.ACTION_LOW, plant.ACTION_HIGH
+    actor = Actor(obs_dim, act_dim, low, high, cfg.hidden)
+    qf1, qf2 = QNetwork(obs_dim, act_dim, cfg.hidden), QNetwork(obs_dim, act_dim, cfg.hidden)
+    actor_t = Actor(obs_dim, act_dim, low, high, cfg.hidden)
+    qf1_t, qf2_t = QNetwork(obs_dim, act_dim, cfg.hidden), QNetwork(obs_dim, act_dim, cfg.hidden)
+    actor_t.load_state_dict(actor.state_dict())
+    qf1_t.load_state_dict(qf1.state_dict())
+    qf2_t.load_state_dict(qf2.state_dict())
+    q_opt = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=cfg.learning_rate)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.learning_rate)
+    rb = ReplayBuffer(min(cfg.buffer_size, cfg.total_timesteps), obs_dim, act_dim)
+
+    log: list[dict] = []  # the learning curve: one row per evaluation
+    episode_return, episode_len = 0.0, 0
+    obs, _ = env.reset(seed=cfg.seed)
+    start = time.time()
+    bar = _progress(cfg.total_timesteps, progress)
+    solved_at, last_eval = None, []
+    for step in range(cfg.total_timesteps):
+        if step < cfg.learning_starts:
+            action = rng.uniform(low, high, size=act_dim)
+        else:
+            with torch.no_grad():
+                action = actor(torch.as_tensor(obs, dtype=torch.float32)[None]).numpy()[0]
+            action = action + rng.normal(0.0, actor.action_scale.item() * cfg.exploration_noise, size=act_dim)
+            action = action.clip(low, high)
+        next_obs, reward, terminated, _, _ = env.step(action.astype(np.float64))
+        episode_return += reward
+        episode_len += 1
+        truncated = episode_len >= plant.EPISODE_STEPS
+        rb.add(obs, next_obs, action, reward, float(terminated))
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            episode_return, episode_len = 0.0, 0
+
+        if step >= cfg.learning_starts:
+            b_obs, b_act, b_next, b_rew, b_done = rb.sample(rng, cfg.batch_size)
+            with torch.no_grad():
+                clipped_noise = (torch.randn_like(b_act) * cfg.policy_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
+                clipped_noise = clipped_noise * actor_t.action_scale
+                next_act = (actor_t(b_next) + clipped_noise).clamp(low, high)
+                q_next = torch.min(qf1_t(b_next, next_act), qf2_t(b_next, next_act))
+                target = b_rew.flatten() + (1 - b_done.flatten()) * cfg.gamma * q_next.view(-1)
+            q_loss = F.mse_loss(qf1(b_obs, b_act).view(-1), target) + F.mse_loss(qf2(b_obs, b_act).view(-1), target)
+            q_opt.zero_grad()
+            q_loss.backward()
+            q_opt.step()
+            if step % cfg.policy_frequency == 0:
+                actor_loss = -qf1(b_obs, actor(b_obs)).mean()
+                actor_opt.zero_grad()
+                actor_loss.backward()
+                actor_opt.step()
+                for net, tgt in ((actor, actor_t), (qf1, qf1_t), (qf2, qf2_t)):
+                    for p, tp in zip(net.parameters(), tgt.parameters()):
+                        tp.data.mul_(1 - cfg.tau).add_(cfg.tau * p.data)
+
+        if (step + 1) % cfg.eval_every == 0 and step + 1 >= cfg.learning_starts:
+            last_eval = evaluate_actor(actor, cfg.eval_episodes, seed=10_000)
+            log.append({"step": step + 1, "eval_mean_return": float(np.mean(last_eval)),
+                        "eval_min_return": float(np.min(last_eval)), "seconds": round(time.time() - start, 1)})
+            bar.set_postfix(eval=f"{np.mean(last_eval):.0f}")
+            if min(last_eval) >= cfg.target_return:
+                solved_at = step + 1
+                bar.update(1)
+                break
+        bar.update(1)
+    bar.close()
+    meta = {
+        "env_id": plant.ENV_ID,
+        "observation": list(plant.OBS_NAMES),
+        "action": {"name": plant.ACTION_NAME, "low": low, "high": high},
+        "seed": cfg.seed,
+        "steps": solved_at or cfg.total_timesteps,
+        "solved": solved_at is not None,
+        "eval_returns": [float(r) for r in last_eval],
+        "train_seconds": round(time.time() - start, 1),
+        "config": dataclasses.asdict(cfg),
+        "learning_curve": log,
+    }
+    save(out_dir, actor, qf1, meta)
+    return meta
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, unit="step", mininterval=1.0)
+
+
+def _atomic_torch_save(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save(out_dir: Path, actor: Actor, critic: QNetwork, meta: dict) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_torch_save(actor.state_dict(), out_dir / "actor.pt")
+    _atomic_torch_save(critic.state_dict(), out_dir / "critic.pt")
+    tmp = out_dir / "teacher.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, out_dir / "teacher.json")
+
+
+class Teacher:
+    """A trained actor (and critic) loaded with weights_only=True; acts on batches of observations."""
+
+    def __init__(self, directory: Path | str = SHIPPED_TEACHER):
+        directory = Path(directory)
+        try:
+            self.meta = json.loads((directory / "teacher.json").read_text())
+            hidden = int(self.meta["config"]["hidden"])
+            low, high = float(self.meta["action"]["low"]), float(self.meta["action"]["high"])
+        except FileNotFoundError as e:
+            raise TreegenError(f"{directory}: no teacher here ({Path(e.filename).name} missing)") from None
+        except (ValueError, KeyError, TypeError) as e:
+            raise TreegenError(f"{directory / 'teacher.json'}: malformed teacher metadata ({e})") from None
+        if self.meta.get("observation") != list(plant.OBS_NAMES):
+            raise TreegenError(f"{directory / 'teacher.json'}: observation layout {self.meta.get('observation')} "
+                               f"is not {list(plant.OBS_NAMES)}")
+        n = len(plant.OBS_NAMES)
+        self.actor = Actor(n, 1, low, high, hidden)
+        self.critic = QNetwork(n, 1, hidden)
+        for net, name in ((self.actor, "actor.pt"), (self.critic, "critic.pt")):
+            path = directory / name
+            try:
+                net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+            except FileNotFoundError:
+                raise TreegenError(f"{path}: missing teacher weights") from None
+            except Exception as e:  # torch raises many types for a corrupt or hostile file
+                raise TreegenError(f"{path}: cannot load weights ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+            net.eval()
+        self.digest = hashlib.sha256(b"".join((directory / f).read_bytes() for f in ("actor.pt", "critic.pt"))).hexdigest()
+        self.low, self.high = low, high
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions for a batch of observations, shape (n, 4) -> (n,)."""
+        with torch.no_grad():
+            return self.actor(torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32)).numpy()[:, 0].astype(np.float64)
+
+    def q(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            o = torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32)
+            a = torch.as_tensor(np.asarray(actions, dtype=np.float32).reshape(-1, 1))
+            return self.critic(o, a).numpy()[:, 0].astype(np.float64)

@@ -1,0 +1,429 @@
+"""The tree file: the one contract. Schema, validated load, canonical save, predict and decision_path.
+
+Semantics (scikit-learn's, written once here):
+  feature value  v = bias + c1*x[i1] + c2*x[i2] + ...   in float64, terms in file order, no fused multiply-add
+  split          NaN v goes to the node's `missing` child; otherwise left iff float32(v) <= threshold
+                 (threshold a float64), which equals  v <= float32_le_bound(threshold)  in float64.
+  +-inf inputs   compare as IEEE values (float32(+inf) > every threshold); inf - inf in a derived feature is NaN.
+This module imports nothing else of treegen.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "treegen.tree"
+VERSION = 1
+SPLIT_RULE = "float32(v) <= threshold"
+FEATURE_RULE = "float64 bias + sum(coefficient * input), terms in order, no FMA"
+MAX_NODES = 1 << 20
+MAX_DEPTH = 64
+MAX_FILE_BYTES = 64 << 20
+_F32_MAX = float(np.finfo(np.float32).max)
+_F32_HALF_ULP_AT_MAX = 2.0**103  # half the float32 spacing at its largest finite value
+
+
+class TreeFileError(ValueError):
+    """A tree file that is malformed; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A named linear combination of inputs: bias + sum(coefficient * inputs[index])."""
+
+    name: str
+    terms: tuple[tuple[int, float], ...]  # (input index, coefficient), evaluated in this order
+    bias: float = 0.0
+
+
+@dataclass(frozen=True)
+class Node:
+    id: int
+    feature: int = -1  # index into Tree.features; -1 for a leaf
+    threshold: float = 0.0
+    left: int = -1
+    right: int = -1
+    missing_left: bool = False
+    value: float = 0.0  # the action, for a leaf
+    samples: int = 0
+
+    @property
+    def is_leaf(self) -> bool:
+        return self.feature < 0
+
+
+@dataclass
+class Tree:
+    inputs: tuple[str, ...]
+    features: tuple[Feature, ...]
+    nodes: tuple[Node, ...]
+    action_name: str = "force"
+    action_low: float = -3.0
+    action_high: float = 3.0
+    provenance: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        n = len(self.nodes)
+        self._feat = np.array([nd.feature for nd in self.nodes], dtype=np.int64)
+        self._thr = np.array([nd.threshold for nd in self.nodes], dtype=np.float64)
+        self._left = np.array([nd.left for nd in self.nodes], dtype=np.int64)
+        self._right = np.array([nd.right for nd in self.nodes], dtype=np.int64)
+        self._mleft = np.array([nd.missing_left for nd in self.nodes], dtype=bool)
+        self._value = np.array([nd.value for nd in self.nodes], dtype=np.float64)
+        self._leaf = self._feat < 0
+        self._depths = _depths(self.nodes) if n else []
+
+    # --- structure -------------------------------------------------------------------------
+    @property
+    def depth(self) -> int:
+        return max(self._depths) if self._depths else 0
+
+    @property
+    def leaves(self) -> list[Node]:
+        return [nd for nd in self.nodes if nd.is_leaf]
+
+    def node_depth(self, node_id: int) -> int:
+        return self._depths[node_id]
+
+    # --- semantics ------------------------------------------------------------------------------
+    def check_states(self, states) -> np.ndarray:
+        """States as a float64 (n, inputs) array; a wrong shape is a ValueError naming the expected one."""
+        a = np.asarray(states, dtype=np.float64)
+        if a.ndim == 1:
+            a = a[None, :]
+        if a.ndim != 2 or a.shape[1] != len(self.inputs):
+            raise ValueError(f"a state has {len(self.inputs)} entries {list(self.inputs)}, got shape {np.shape(states)}")
+        return a
+
+    def feature_values(self, states) -> np.ndarray:
+        """Every feature of every state, float64, shape (n, features)."""
+        return feature_values(self.features, self.check_states(states))
+
+    def predict(self, states) -> np.ndarray:
+        """The tree's action for each state (n, inputs) -> (n,); equals scikit-learn's predict on the features."""
+        return self._value[self.apply(states)]
+
+    def apply(self, states) -> np.ndarray:
+        """The leaf id each state lands in."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            f32 = self.feature_values(states).astype(np.float32)
+        node = np.zeros(len(f32), dtype=np.int64)
+        rows = np.arange(len(f32))
+        for _ in range(self.depth):
+            active = ~self._leaf[node]
+            if not active.any():
+                break
+            r, nd = rows[active], node[active]
+            v = f32[r, self._feat[nd]]
+            go_left = np.where(np.isnan(v), self._mleft[nd], v <= self._thr[nd])
+            node[active] = np.where(go_left, self._left[nd], self._right[nd])
+        return node
+
+    def decision_path(self, state) -> list[dict]:
+        """The rules one state passes through, root to leaf, each with the value it was tested on."""
+        s = self.check_states(state)
+        if len(s) != 1:
+            raise ValueError(f"decision_path takes one state, got {len(s)}")
+        values = feature_values(self.features, s)[0]
+        path, nd = [], self.nodes[0]
+        while not nd.is_leaf:
+            v = float(values[nd.feature])
+            with np.errstate(over="ignore"):
+                if math.isnan(v):
+                    left, why = nd.missing_left, "missing"
+                else:
+                    left = float(np.float32(v)) <= nd.threshold  # compare in float64 (NEP 50 would cast t)
+                    why = "<=" if left else ">"
+            path.append({"node": nd.id, "feature": self.features[nd.feature].name, "value": v,
+                         "threshold": nd.threshold, "branch": "left" if left else "right", "test": why})
+            nd = self.nodes[nd.left if left else nd.right]
+        path.append({"node": nd.id, "leaf": True, "value": nd.value})
+        return path
+
+    # --- file -----------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        nodes = []
+        for nd in self.nodes:
+            if nd.is_leaf:
+                nodes.append({"id": nd.id, "samples": nd.samples, "value": nd.value})
+            else:
+                nodes.append({"id": nd.id, "feature": nd.feature, "threshold": nd.threshold, "left": nd.left,
+                              "right": nd.right, "missing": "left" if nd.missing_left else "right",
+                              "samples": nd.samples})
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "semantics": {"feature": FEATURE_RULE, "split": SPLIT_RULE},
+            "inputs": list(self.inputs),
+            "features": [{"name": f.name, "bias": f.bias,
+                          "terms": [{"input": self.inputs[i], "coefficient": c} for i, c in f.terms]}
+                         for f in self.features],
+            "action": {"name": self.action_name, "low": self.action_low, "high": self.action_high},
+            "nodes": nodes,
+            "provenance": self.provenance,
+        }
+
+    def to_bytes(self) -> bytes:
+        return canonical_json(self.to_dict())
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.to_bytes()).hexdigest()
+
+
+def float32_le_bound(threshold: float) -> float:
+    """The largest float64 y with float32(y) <= threshold, so for non-NaN v: float32(v) <= t  <=>  v <= y."""
+    t = float(threshold)
+    with np.errstate(over="ignore"):
+        f = np.float32(t)
+    if float(f) > t:  # round toward -inf: f is the largest float32 <= t
+        f = np.nextafter(f, np.float32(-np.inf))
+    f = float(f)
+    if f == -math.inf:
+        return -(_F32_MAX + _F32_HALF_ULP_AT_MAX)  # ties to even round this point to -inf
+    with np.errstate(over="ignore"):
+        g = float(np.nextafter(np.float32(f), np.float32(np.inf)))
+    mid = f + _F32_HALF_ULP_AT_MAX if g == math.inf else (f + g) / 2.0  # exact: a float32 midpoint fits a float64
+    # at the midpoint, round-to-nearest-even picks f only if f's last significand bit is 0
+    f_even = (int(np.float32(f).view(np.uint32)) & 1) == 0 and g != math.inf
+    return mid if f_even else math.nextafter(mid, -math.inf)
+
+
+def feature_values(features, states: np.ndarray) -> np.ndarray:
+    """Evaluate features on float64 states (n, inputs) in the file's order of terms."""
+    out = np.empty((len(states), len(features)), dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for k, f in enumerate(features):
+            acc = np.full(len(states), f.bias, dtype=np.float64)
+            for i, c in f.terms:
+                acc = acc + c * states[:, i]
+            out[:, k] = acc
+    return out
+
+
+def canonical_json(obj) -> bytes:
+    """The one byte form of a JSON document: sorted keys, floats as shortest round-trip repr."""
+    return (json.dumps(obj, indent=1, sort_keys=True, allow_nan=False, ensure_ascii=True) + "\n").encode()
+
+
+def atomic_write(path: Path | str, data: bytes) -> None:
+    """Write to a temp file beside path, then rename, so a reader never sees half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; outputs are meant to be shared
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save(tree: Tree, path: Path | str) -> None:
+    atomic_write(path, tree.to_bytes())
+
+
+def load(path: Path | str) -> Tree:
+    """Read and validate a tree file; any problem is a TreeFileError naming the file and field."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise TreeFileError(f"{path}: {size} bytes is larger than the {MAX_FILE_BYTES}-byte limit")
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise TreeFileError(f"{path}: no such tree file") from None
+    except IsADirectoryError:
+        raise TreeFileError(f"{path}: is a directory, not a tree file") from None
+    except OSError as e:
+        raise TreeFileError(f"{path}: cannot read ({e.strerror})") from None
+    return loads(raw, source=str(path))
+
+
+def loads(raw: bytes | str, source: str = "<tree>") -> Tree:
+    try:
+        text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
+        obj = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constants)
+    except UnicodeDecodeError:
+        raise TreeFileError(f"{source}: not UTF-8 text") from None
+    except json.JSONDecodeError as e:
+        raise TreeFileError(f"{source}: not JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
+    except ValueError as e:
+        raise TreeFileError(f"{source}: {e}") from None
+    except RecursionError:
+        raise TreeFileError(f"{source}: JSON nested too deeply") from None
+    return from_dict(obj, source)
+
+
+def _no_duplicates(pairs):
+    keys = [k for k, _ in pairs]
+    dup = {k for k in keys if keys.count(k) > 1}
+    if dup:
+        raise ValueError(f"duplicate key {sorted(dup)[0]!r}")
+    return dict(pairs)
+
+
+def _no_constants(name):
+    raise ValueError(f"non-finite number {name} is not allowed")
+
+
+class _Reader:
+    """Typed field access that names the failing field."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, msg: str):
+        raise TreeFileError(f"{self.source}: field '{where}': {msg}")
+
+    def get(self, obj, key, kind, where):
+        if not isinstance(obj, dict):
+            self.fail(where, "expected an object")
+        if key not in obj:
+            self.fail(f"{where}.{key}" if where else key, "missing")
+        return self.check(obj[key], kind, f"{where}.{key}" if where else key)
+
+    def check(self, v, kind, where):
+        if kind is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                self.fail(where, f"expected a number, got {type(v).__name__}")
+            v = float(v)
+            if not math.isfinite(v):
+                self.fail(where, f"must be finite, got {v}")
+            return v
+        if kind is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                self.fail(where, f"expected an integer, got {type(v).__name__}")
+            return v
+        if not isinstance(v, kind) or (kind is not bool and isinstance(v, bool)):
+            self.fail(where, f"expected {kind.__name__}, got {type(v).__name__}")
+        return v
+
+
+def from_dict(obj, source: str = "<tree>") -> Tree:
+    """Validate a parsed tree document and build the Tree."""
+    r = _Reader(source)
+    if not isinstance(obj, dict):
+        raise TreeFileError(f"{source}: expected a JSON object at the top level")
+    if r.get(obj, "format", str, "") != FORMAT:
+        r.fail("format", f"expected {FORMAT!r}, got {obj['format']!r}")
+    version = r.get(obj, "version", int, "")
+    if version != VERSION:
+        r.fail("version", f"this treegen reads version {VERSION}, got {version}")
+    sem = r.get(obj, "semantics", dict, "")
+    if r.get(sem, "split", str, "semantics") != SPLIT_RULE:
+        r.fail("semantics.split", f"expected {SPLIT_RULE!r}")
+    if r.get(sem, "feature", str, "semantics") != FEATURE_RULE:
+        r.fail("semantics.feature", f"expected {FEATURE_RULE!r}")
+
+    inputs = r.get(obj, "inputs", list, "")
+    if not inputs:
+        r.fail("inputs", "must name at least one input")
+    for i, name in enumerate(inputs):
+        r.check(name, str, f"inputs[{i}]")
+    if len(set(inputs)) != len(inputs):
+        r.fail("inputs", "names must be distinct")
+    index = {name: i for i, name in enumerate(inputs)}
+
+    features = []
+    for k, f in enumerate(r.get(obj, "features", list, "")):
+        w = f"features[{k}]"
+        name = r.get(f, "name", str, w)
+        bias = r.get(f, "bias", float, w)
+        terms = []
+        for j, t in enumerate(r.get(f, "terms", list, w)):
+            inp = r.get(t, "input", str, f"{w}.terms[{j}]")
+            if inp not in index:
+                r.fail(f"{w}.terms[{j}].input", f"{inp!r} is not one of the inputs {inputs}")
+            terms.append((index[inp], r.get(t, "coefficient", float, f"{w}.terms[{j}]")))
+        if not terms:
+            r.fail(f"{w}.terms", "a feature needs at least one term")
+        features.append(Feature(name, tuple(terms), bias))
+    if not features:
+        r.fail("features", "must hold at least one feature")
+    if len({f.name for f in features}) != len(features):
+        r.fail("features", "names must be distinct")
+
+    action = r.get(obj, "action", dict, "")
+    a_name = r.get(action, "name", str, "action")
+    low, high = r.get(action, "low", float, "action"), r.get(action, "high", float, "action")
+    if not low < high:
+        r.fail("action", f"low {low} must be below high {high}")
+
+    raw_nodes = r.get(obj, "nodes", list, "")
+    if not raw_nodes:
+        r.fail("nodes", "a tree needs at least one node")
+    if len(raw_nodes) > MAX_NODES:
+        r.fail("nodes", f"{len(raw_nodes)} nodes is more than the limit {MAX_NODES}")
+    nodes = []
+    for k, nd in enumerate(raw_nodes):
+        w = f"nodes[{k}]"
+        if r.get(nd, "id", int, w) != k:
+            r.fail(f"{w}.id", f"must equal its position {k}, got {nd['id']}")
+        samples = r.get(nd, "samples", int, w) if "samples" in nd else 0
+        if "value" in nd:
+            extra = {"feature", "threshold", "left", "right", "missing"} & nd.keys()
+            if extra:
+                r.fail(w, f"a leaf has 'value' and must not have {sorted(extra)}")
+            value = r.get(nd, "value", float, w)
+            if not low <= value <= high:
+                r.fail(f"{w}.value", f"{value} is outside the action bounds [{low}, {high}]")
+            nodes.append(Node(id=k, value=value, samples=samples))
+            continue
+        feat = r.get(nd, "feature", int, w)
+        if not 0 <= feat < len(features):
+            r.fail(f"{w}.feature", f"index {feat} is out of range 0..{len(features) - 1}")
+        thr = r.get(nd, "threshold", float, w)
+        left, right = r.get(nd, "left", int, w), r.get(nd, "right", int, w)
+        for side, c in (("left", left), ("right", right)):
+            if not 0 <= c < len(raw_nodes):
+                r.fail(f"{w}.{side}", f"node {c} does not exist")
+        missing = r.get(nd, "missing", str, w)
+        if missing not in ("left", "right"):
+            r.fail(f"{w}.missing", f"must be 'left' or 'right', got {missing!r}")
+        nodes.append(Node(id=k, feature=feat, threshold=thr, left=left, right=right,
+                          missing_left=missing == "left", samples=samples))
+    _check_shape(nodes, r)
+    provenance = r.get(obj, "provenance", dict, "") if "provenance" in obj else {}
+    return Tree(tuple(inputs), tuple(features), tuple(nodes), a_name, low, high, provenance)
+
+
+def _check_shape(nodes, r: _Reader) -> None:
+    """Every node reached exactly once from node 0: no cycles, no sharing, nothing unreachable."""
+    seen = [False] * len(nodes)
+    stack = [(0, 0, "nodes[0]")]
+    while stack:
+        k, depth, via = stack.pop()
+        if seen[k]:
+            r.fail(via, f"node {k} is reached twice (a cycle or a shared child)")
+        if depth > MAX_DEPTH:
+            r.fail(via, f"the tree is deeper than the limit {MAX_DEPTH}")
+        seen[k] = True
+        nd = nodes[k]
+        if not nd.is_leaf:
+            stack.append((nd.left, depth + 1, f"nodes[{k}].left"))
+            stack.append((nd.right, depth + 1, f"nodes[{k}].right"))
+    if not all(seen):
+        r.fail(f"nodes[{seen.index(False)}]", "is not reachable from node 0")
+
+
+def _depths(nodes) -> list[int]:
+    depths = [0] * len(nodes)
+    stack = [(0, 0)]
+    while stack:
+        k, d = stack.pop()
+        depths[k] = d
+        if not nodes[k].is_leaf:
+            stack += [(nodes[k].left, d + 1), (nodes[k].right, d + 1)]
+    return depths

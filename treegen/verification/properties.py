@@ -1,0 +1,282 @@
+"""The property kinds as Problems for solve.decide, and the threshold search; each run gets a fresh Z3 context."""
+
+from __future__ import annotations
+
+import math
+import time
+from fractions import Fraction
+
+import numpy as np
+import z3
+
+from treegen.tree import Feature, Tree, feature_values
+from treegen.verification import spec as spec_mod
+from treegen.verification.encoding import Domain, FPDomain, TreeTerms, as_z3, conj, disj, numeral, q
+from treegen.verification.rounding import UNDERFLOW_ERROR, UNIT_ROUNDOFF, hex_float
+from treegen.verification.query import rlimit_count
+from treegen.verification.solve import Problem, decide
+
+_OPS = {">": lambda a, b: a > b, ">=": lambda a, b: a >= b, "<": lambda a, b: a < b, "<=": lambda a, b: a <= b}
+
+
+def _terms(dom, tree: Tree) -> TreeTerms:
+    """One TreeTerms per (domain, tree), so the relaxed query and its blocking clauses share terms."""
+    cache = dom.__dict__.setdefault("_tree_terms", {})
+    if id(tree) not in cache:
+        cache[id(tree)] = TreeTerms(tree, dom)
+    return cache[id(tree)]
+
+
+def feature_value(feature: Feature, state) -> float:
+    """The float64 value treegen.tree computes for a feature at one state."""
+    return float(feature_values([feature], np.asarray([state], dtype=np.float64))[0, 0])
+
+
+class LeafProblem(Problem):
+    """Some state in the box reaches a bad leaf (a value the claim rejects), optionally where feature op c holds."""
+
+    def __init__(self, tree: Tree, box, bad_value, condition=None):
+        self.tree, self.inputs, self.box = tree, tree.inputs, box
+        self.bad_value = bad_value
+        self.condition = condition  # (Feature, op, c) or None
+        self.bad_leaves = [nd.id for nd in tree.leaves if bad_value(nd.value)]
+
+    def _cond(self, dom):
+        if self.condition is None:
+            return True
+        f, op, c = self.condition
+        return dom.compare(f, op, c)
+
+    def relaxed(self, dom):
+        tt = _terms(dom, self.tree)
+        return conj(self._cond(dom), disj(*[tt.path(k) for k in self.bad_leaves]))
+
+    def case_of(self, dom, model):
+        return ("leaf", _terms(dom, self.tree).leaf_in(model))
+
+    def case(self, dom, key):
+        leaf = key[1]
+        if isinstance(dom, FPDomain):
+            return z3.And(dom.path(self.tree, leaf) + [as_z3(self._cond(dom), dom.ctx)])
+        return conj(self._cond(dom), _terms(dom, self.tree).path(leaf))
+
+    def violated_output(self, state, output) -> bool:
+        if self.condition is not None:
+            f, op, c = self.condition
+            v = feature_value(f, state)
+            if math.isnan(v) or not _OPS[op](v, c):
+                return False
+        return bool(self.bad_value(output))
+
+
+class BoundsProblem(LeafProblem):
+    """Some state where the action leaves [low, high]: asked of the whole tree's output term, every leaf included
+    (the loader already keeps leaf values in the action bounds, so the query shows the tree, not that filter)."""
+
+    def __init__(self, tree: Tree, box, low: float, high: float):
+        super().__init__(tree, box, lambda v: not low <= v <= high)
+        self.low, self.high = low, high
+
+    def relaxed(self, dom):
+        out = _terms(dom, self.tree).output()
+        return z3.Not(z3.And(q(self.low, dom.ctx) <= out, out <= q(self.high, dom.ctx)))
+
+
+class PairProblem(Problem):
+    """Some state where two trees' actions differ by more than the tolerance."""
+
+    def __init__(self, tree: Tree, other: Tree, box, tolerance: float):
+        self.tree, self.other, self.inputs, self.box, self.tol = tree, other, tree.inputs, box, tolerance
+
+    def relaxed(self, dom):
+        d = _terms(dom, self.tree).output() - _terms(dom, self.other).output()
+        tol = q(self.tol, dom.ctx)
+        return z3.Or(d > tol, d < -tol)
+
+    def case_of(self, dom, model):
+        return ("leaves", _terms(dom, self.tree).leaf_in(model), _terms(dom, self.other).leaf_in(model))
+
+    def case(self, dom, key):
+        _, a, b = key
+        if isinstance(dom, FPDomain):
+            return z3.And(dom.path(self.tree, a) + dom.path(self.other, b))
+        return conj(_terms(dom, self.tree).path(a), _terms(dom, self.other).path(b))
+
+    def violated_output(self, state, output) -> bool:
+        theirs = float(self.other.predict([state])[0])
+        return abs(Fraction(output) - Fraction(theirs)) > Fraction(self.tol) if math.isfinite(output) else True
+
+
+class LawProblem(Problem):
+    """Some state where the tree's action is farther than the tolerance from a reference law over the reals."""
+
+    mixes_reals = True
+
+    def __init__(self, tree: Tree, law: spec_mod.Law, box, tolerance: float):
+        self.tree, self.law, self.inputs, self.box, self.tol = tree, law, tree.inputs, box, tolerance
+        self.coefs = [(tree.inputs.index(n), c) for n, c in law.coefficients]
+
+    def law_term(self, ctx, xs):
+        z = q(self.law.bias, ctx)
+        if self.coefs:
+            z = z + z3.Sum([q(c, ctx) * xs[i] for i, c in self.coefs])
+        if not self.law.clip:
+            return z
+        lo, hi = q(self.tree.action_low, ctx), q(self.tree.action_high, ctx)
+        return z3.If(z < lo, lo, z3.If(z > hi, hi, z))
+
+    def law_exact(self, state) -> Fraction:
+        z = Fraction(self.law.bias) + sum((Fraction(c) * Fraction(state[i]) for i, c in self.coefs), Fraction(0))
+        if self.law.clip:
+            z = min(max(z, Fraction(self.tree.action_low)), Fraction(self.tree.action_high))
+        return z
+
+    def _far(self, ctx, value, law, margin=None):
+        tol = q(self.tol, ctx) if margin is None else q(self.tol, ctx) + margin
+        return z3.Or(value - law > tol, law - value > tol)
+
+    def relaxed(self, dom):
+        return self._far(dom.ctx, _terms(dom, self.tree).output(), self.law_term(dom.ctx, dom.x))
+
+    def case_of(self, dom, model):
+        return ("leaf", _terms(dom, self.tree).leaf_in(model))
+
+    def case(self, dom, key):
+        leaf = key[1]
+        value = q(self.tree.nodes[leaf].value, dom.ctx)
+        if isinstance(dom, FPDomain):
+            law = self.law_term(dom.ctx, [dom.real(i) for i in range(len(self.inputs))])
+            return z3.And(dom.path(self.tree, leaf) + [self._far(dom.ctx, value, law)])
+        margin = None
+        if dom.mode == "tight" and self.coefs:  # rounding the model's inputs to float64 moves the law by at most this
+            margin = q(2 * UNIT_ROUNDOFF, dom.ctx) * z3.Sum([q(abs(c), dom.ctx) * dom.abs_x(i) for i, c in self.coefs]) \
+                + q(len(self.coefs) * UNDERFLOW_ERROR * 2, dom.ctx)
+        far = self._far(dom.ctx, value, self.law_term(dom.ctx, dom.x), margin)
+        return conj(_terms(dom, self.tree).path(leaf), far)
+
+    def violated_output(self, state, output) -> bool:
+        if not all(math.isfinite(s) for s in state):
+            return False
+        if not math.isfinite(output):
+            return True
+        return abs(Fraction(output) - self.law_exact(state)) > Fraction(self.tol)
+
+
+def problem_for(prop: spec_mod.Property, tree: Tree, condition=None) -> Problem:
+    """The Problem whose violation refutes prop (for a threshold: at feature op c given by condition)."""
+    if prop.kind == "output_bounds":
+        low = tree.action_low if prop.low is None else prop.low
+        high = tree.action_high if prop.high is None else prop.high
+        return BoundsProblem(tree, prop.box, low, high)
+    if prop.kind in ("sign", "threshold"):
+        claim = prop.claim
+        return LeafProblem(tree, prop.box, lambda v: not claim.holds(v), condition)
+    if prop.other is not None:
+        from treegen import tree as tree_mod
+
+        other = tree_mod.load(prop.other)  # spec.bind has checked it loads and has the same inputs
+        return PairProblem(tree, other, prop.box, prop.tolerance)
+    return LawProblem(tree, prop.law, prop.box, prop.tolerance)
+
+
+# --- certified thresholds ---------------------------------------------------------------------
+def _next_float(x: Fraction, upward: bool) -> float:
+    """The nearest float64 at or beyond a rational, in the given direction."""
+    f = float(x)
+    if upward and Fraction(f) < x:
+        f = math.nextafter(f, math.inf)
+    if not upward and Fraction(f) > x:
+        f = math.nextafter(f, -math.inf)
+    return f
+
+
+def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context) -> dict:
+    """The smallest c (direction above; largest for below) such that feature > c implies the claim over the box.
+
+    The relaxed optimum over the bad leaves bounds every float64 state's feature value (it over-approximates them),
+    so c = that bound rounded outwards is proved by one plain query; a witness near c that replays bounds it from
+    the other side.
+    """
+    feature = spec_mod.threshold_feature(prop, tree)
+    above = prop.direction == "above"
+    op = ">" if above else "<"
+    base = problem_for(prop, tree)
+    dom = Domain(ctx, tree.inputs, prop.box, "relaxed")
+    violation = as_z3(base.relaxed(dom), ctx)
+    value = dom.feature(feature).value
+    opt = z3.Optimize(ctx=ctx)
+    opt.add(*dom.constraints)
+    opt.add(violation)
+    handle = opt.maximize(value) if above else opt.minimize(value)
+    t0 = time.perf_counter()
+    before = rlimit_count(opt)
+    result = opt.check()
+    record = {"role": "threshold optimum (relaxed)", "result": str(result),
+              "seconds": round(time.perf_counter() - t0, 6), "rlimit": rlimit_count(opt) - before}
+    out = {"feature": feature.name, "direction": prop.direction, "queries": [record]}
+    if result == z3.unsat:
+        out.update(certified=None, note="no state in the box violates the claim: every c works")
+        return out
+    if result != z3.sat:
+        out.update(certified=None, note=f"Z3 answered unknown: {opt.reason_unknown()}")
+        return out
+    bound = handle.upper_values() if above else handle.lower_values()
+    if numeral(bound[0]) != 0:
+        out.update(certified=None, note="the feature is unbounded over the violating states")
+        return out
+    c = _next_float(numeral(bound[1]), upward=above)
+    proof = decide(problem_for(prop, tree, (feature, op, c)), ctx)
+    out["queries"] += proof.queries
+    out["certified"] = c
+    out["certificate"] = proof.verdict
+    if proof.verdict != "proved":
+        out["note"] = f"the bound {c!r} did not prove ({proof.verdict})"
+    out["witness"] = _threshold_witness(prop, tree, ctx, base, dom, opt.model(), feature, above)
+    if out["witness"] is not None:
+        out["gap"] = abs(c - out["witness"]["feature_value"])
+    return out
+
+
+def _threshold_witness(prop, tree, ctx, base, dom, model, feature, above):
+    """A float64 state violating the claim with the feature as close to the optimum as a shrunk path allows."""
+    leaf = _terms(dom, tree).leaf_in(model)
+    candidates = [dom.state_of(model)]
+    tight = Domain(ctx, tree.inputs, prop.box, "tight")
+    formula = as_z3(base.case(tight, ("leaf", leaf)), ctx)
+    f = tight.feature(feature)
+    opt = z3.Optimize(ctx=ctx)
+    opt.add(*tight.constraints)
+    opt.add(formula)
+    (opt.maximize if above else opt.minimize)(f.linear)
+    if opt.check() == z3.sat:
+        candidates.insert(0, tight.state_of(opt.model()))
+    best = None
+    for state in candidates:
+        if base.violated(state):
+            v = feature_value(feature, state)
+            if best is None or (v > best[1] if above else v < best[1]):
+                best = (state, v)
+    if best is None:
+        return None
+    return {"state": state_dict(tree, best[0]), "state_hex": [hex_float(v) for v in best[0]],
+            "feature_value": best[1], "feature_value_hex": hex_float(best[1]),
+            "leaf": int(tree.apply([best[0]])[0])}
+
+
+def state_dict(tree: Tree, state) -> dict:
+    return {name: {"hex": hex_float(v), "value": repr(float(v))} for name, v in zip(tree.inputs, state)}
+
+
+def describe(tree: Tree, state) -> dict:
+    """A counterexample in exact form: inputs and features as hex floats, the leaf path and the action."""
+    path = tree.decision_path(state)
+    feats = feature_values(tree.features, np.asarray([state], dtype=np.float64))[0]
+    return {
+        "state": state_dict(tree, state),
+        "state_hex": [hex_float(v) for v in state],
+        "features": {f.name: hex_float(v) for f, v in zip(tree.features, feats)},
+        "path": [step["node"] for step in path],
+        "leaf": path[-1]["node"],
+        "output": float(path[-1]["value"]),
+    }
+

@@ -1,0 +1,321 @@
+"""`treegen verify`: every property of every spec file against one tree, replayed, reported; exit 1 on a surprise."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import z3
+
+from treegen import __version__
+from treegen import tree as tree_mod
+from treegen.errors import TreegenError
+from treegen.verification import spec as spec_mod
+from treegen.verification import teacher_check
+from treegen.verification.encoding import prove_split_rewrites
+from treegen.verification.properties import certify_threshold, describe, problem_for
+from treegen.verification.replay import Replayers
+from treegen.verification.rounding import from_hex, hex_float
+from treegen.verification.solve import EncodingBug, decide
+
+VERDICTS_OK = {"holds": "proved", "refuted": "refuted"}
+
+
+def check_property(prop: spec_mod.Property, tree: tree_mod.Tree, replayers: Replayers) -> dict:
+    """Prove or refute one property in a fresh Z3 context; a refutation carries its replays."""
+    ctx = z3.Context()
+    t0 = time.perf_counter()
+    res = {"name": prop.name, "kind": prop.kind, "description": prop.description, "expect": prop.expect,
+           "spec": prop.raw, "box": prop.box.to_dict(), "counterexample": None, "replay": None}
+    queries, problem, outcome = [], None, None
+    try:
+        if prop.kind == "threshold":
+            res["threshold"] = _certified_threshold(prop, tree, ctx, replayers)
+            queries = res["threshold"].pop("queries")
+        if prop.kind != "threshold" or prop.at_most is not None:
+            problem = problem_for(prop, tree, _at_most_condition(prop, tree))
+            outcome = decide(problem, ctx)
+            queries = outcome.queries + queries  # the deciding query first: it is the property's main query
+            verdict, note = outcome.verdict, outcome.note
+        else:  # the property is the certificate itself; its query is the first carrying SMT-LIB2 text
+            thr = res["threshold"]
+            note = thr.get("note")
+            if thr["certified"] is None:
+                verdict = "proved" if note and note.startswith("no state") else "unknown"
+            else:
+                verdict = "proved" if thr["certificate"] == "proved" else "unknown"
+    except EncodingBug as e:
+        verdict, note, outcome = "error", str(e), None
+    res["verdict"] = verdict
+    if note:
+        res["note"] = note
+    if outcome is not None and outcome.state is not None:
+        res["counterexample"] = dict(describe(tree, outcome.state), found_by=outcome.found_by)
+        res["replay"] = _replay(problem, outcome.state, replayers)
+    main = next((q for q in queries if "smt2_sha256" in q), None)
+    res["smt2_sha256"] = main["smt2_sha256"] if main else None
+    res["rlimit"] = sum(q["rlimit"] for q in queries)
+    res["solver_seconds"] = round(sum(q["seconds"] for q in queries), 6)
+    res["seconds"] = round(time.perf_counter() - t0, 6)
+    res["queries"] = queries
+    replays = [res["replay"]] if res["replay"] else []
+    if (res.get("threshold") or {}).get("witness"):
+        replays.append(res["threshold"]["witness"]["replay"])
+    res["replays"] = all(r.get("reproduces") for rep in replays for r in rep.values())
+    res["as_expected"] = verdict == VERDICTS_OK[prop.expect] and res["replays"]
+    return res
+
+
+def _at_most_condition(prop, tree):
+    """For a threshold with at_most: the condition 'feature > at_most' (or <) under which the claim must hold."""
+    if prop.kind != "threshold":
+        return None
+    op = ">" if prop.direction == "above" else "<"
+    return spec_mod.threshold_feature(prop, tree), op, prop.at_most
+
+
+def _certified_threshold(prop, tree, ctx, replayers) -> dict:
+    """The certified threshold, its witness replayed like a counterexample (it shows c cannot go lower)."""
+    thr = certify_threshold(prop, tree, ctx)
+    if thr.get("witness") is not None:
+        state = [from_hex(v) for v in thr["witness"]["state_hex"]]
+        thr["witness"]["replay"] = _replay(problem_for(prop, tree), state, replayers)
+    return thr
+
+
+def _replay(problem, state, replayers: Replayers) -> dict:
+    action = float(problem.tree.predict([state])[0])
+    out = {"tree": {"output": action, "leaf": int(problem.tree.apply([state])[0]),
+                    "reproduces": bool(problem.violated_output(state, action))}}
+    out.update(replayers.replay(state, problem.violated_output))
+    return out
+
+
+def translation_properties(tree: tree_mod.Tree, replayers: Replayers) -> list[dict]:
+    """Translation validation of each exported .py and .c, by the export stage's validator, as properties."""
+    sources = [(p, "py") for p in replayers.sources["py"]] + [(p, "c") for p in replayers.sources["c"]]
+    if not sources:
+        return []
+    try:
+        from treegen.verification.translation import validate_translation
+    except ImportError as e:
+        return [{"name": "translation validation", "kind": "translation", "verdict": "unavailable",
+                 "as_expected": True, "replays": True,
+                 "note": f"treegen.verification.translation is not available ({e}); the export stage provides it"}]
+    out = []
+    for path, language in sources:
+        t0 = time.perf_counter()
+        try:
+            r = validate_translation(tree, path, language)
+        except TreegenError as e:
+            r = {"property": f"{path.name} equals the tree", "verdict": "error", "note": str(e)}
+        except Exception as e:  # the validator belongs to the export stage: its crash is a failed check, not ours
+            r = {"property": f"{path.name} equals the tree", "verdict": "error",
+                 "note": f"validate_translation raised {type(e).__name__}: {e}"}
+        rel = path.relative_to(replayers.root) if replayers.root else path
+        res = {"name": f"translation {rel.as_posix()}", "description": str(r.get("property", "")),
+               "kind": "translation", "expect": "holds",
+               "source": str(path), "language": language, "verdict": r.get("verdict"),
+               "counterexample": r.get("counterexample"), "seconds": r.get("seconds", time.perf_counter() - t0),
+               "rlimit": r.get("rlimit"), "replays": True}
+        for k in ("note", "smt2_sha256"):
+            if k in r:
+                res[k] = r[k]
+        cex = res["counterexample"]
+        if isinstance(cex, dict) and isinstance(cex.get("inputs"), dict):
+            res["replay"] = _replay_translation(tree, replayers, path, language, cex["inputs"])
+            res["replays"] = all(r.get("reproduces") for r in res["replay"].values())
+        res["as_expected"] = res["verdict"] == "proved"
+        out.append(res)
+    return out
+
+
+def _replay_translation(tree, replayers: Replayers, path: Path, language: str, inputs: dict) -> dict:
+    """A translation counterexample replays when the exported code's action differs from the tree module's."""
+    state = [float(inputs[name]) for name in tree.inputs]
+    action = float(tree.predict([state])[0])
+
+    def differs(_state, code_action):
+        return not (code_action == action or (code_action != code_action and action != action))
+
+    entry = replayers.replay_one(path, language, state, differs)
+    return {"tree": {"output": action, "leaf": int(tree.apply([state])[0]), "reproduces": True},
+            f"{language}:{path.name}": entry}
+
+
+def verify(tree_path: Path, spec_paths, generated: Path | None = None, teacher=None, teacher_source: str = "",
+           log=print) -> dict:
+    """Run everything and return the report (a JSON-ready dict); log gets one line per finding."""
+    t0 = time.perf_counter()
+    tree = tree_mod.load(tree_path)
+    specs = [spec_mod.load_spec(p) for p in spec_paths]
+    for s in specs:
+        for prop in s.properties:
+            spec_mod.bind(prop, tree)
+    report = {"tool": f"treegen {__version__} verify", "z3": z3.get_version_string(),
+              "tree": {"path": str(tree_path), "sha256": tree.sha256, "nodes": len(tree.nodes),
+                       "leaves": len(tree.leaves), "depth": tree.depth},
+              "specs": [str(s.path) for s in specs], "properties": []}
+    rewrite = prove_split_rewrites(tree)
+    report["split_rewrite_proof"] = rewrite
+    log(f"{_tag(rewrite['result'] == 'unsat')} split rewrite float32(v) <= t  <=>  v <= y on "
+        f"{rewrite['thresholds']} thresholds: {'proved' if rewrite['result'] == 'unsat' else rewrite['result']} "
+        f"({rewrite['seconds']:.3f} s, rlimit {rewrite['rlimit']})")
+    replayers = Replayers(generated, len(tree.inputs))
+    try:
+        for s in specs:
+            for prop in s.properties:
+                res = check_property(prop, tree, replayers)
+                res["spec_file"] = str(s.path)
+                if teacher is not None:
+                    res["teacher"] = teacher_check.check_policy(prop, tree, teacher, s.seed, teacher_source)
+                report["properties"].append(res)
+                for line in _lines(res, tree):
+                    log(line)
+        if generated is not None:
+            for res in translation_properties(tree, replayers):
+                report["properties"].append(res)
+                for line in _lines(res, tree):
+                    log(line)
+    finally:
+        replayers.close()
+    failed = [p["name"] for p in report["properties"] if not p["as_expected"]]
+    bad_specs = [p["name"] for p in report["properties"] if teacher_check.bad_spec(p.get("teacher", {}))]
+    report["summary"] = {"properties": len(report["properties"]), "failed": failed, "bad_specs": bad_specs,
+                         "rewrite_proved": rewrite["result"] == "unsat",
+                         "seconds": round(time.perf_counter() - t0, 3)}
+    report["ok"] = not failed and rewrite["result"] == "unsat"
+    return report
+
+
+def _tag(ok: bool) -> str:
+    return "ok  " if ok else "FAIL"
+
+
+def _fmt_state(tree, cex) -> str:
+    return ", ".join(f"{k}={v['value']} ({v['hex']})" for k, v in cex["state"].items())
+
+
+def _lines(res: dict, tree) -> list[str]:
+    head = f"{_tag(res['as_expected'])} {res['verdict'].upper():8} {res['kind']:13} {res['name']}"
+    if res.get("rlimit") is not None:
+        head += f"  ({res.get('solver_seconds', res.get('seconds', 0)):.3f} s, rlimit {res['rlimit']})"
+    if res.get("expect") == "refuted":
+        head += "  [expected: refuted]"
+    lines = [head]
+    if res.get("note"):
+        lines.append(f"       note: {res['note']}")
+    thr = res.get("threshold")
+    if thr:
+        if thr.get("certified") is not None:
+            sign = ">" if thr["direction"] == "above" else "<"
+            line = (f"       certified: {thr['feature']} {sign} {thr['certified']!r} ({hex_float(thr['certified'])}) "
+                    f"implies the claim ({thr.get('certificate')})")
+            if thr.get("witness"):
+                line += f"; witness at {thr['witness']['feature_value']!r} violates it (gap {thr['gap']:.3g})"
+            lines.append(line)
+    cex = res.get("counterexample")
+    if isinstance(cex, dict) and "state" in cex and "leaf" in cex:
+        lines.append(f"       counterexample: {_fmt_state(tree, cex)}")
+        lines.append(f"       path {cex['path']} -> {tree.action_name} = {cex['output']!r} ({cex['found_by']})")
+    if res.get("replay"):
+        parts = [f"{k} {'reproduces' if v.get('reproduces') else 'DOES NOT reproduce'}" for k, v in res["replay"].items()]
+        lines.append("       replay: " + ", ".join(parts))
+        if not res["replays"]:
+            which = [k for k, v in res["replay"].items() if not v.get("reproduces")]
+            lines.append(f"       ERROR: the counterexample does not replay in {', '.join(which)}: "
+                         + ("a bug in the encoding" if "tree" in which else "the exported code disagrees with the tree"))
+    t = res.get("teacher")
+    if t:
+        extra = f", empirical threshold {t['empirical_threshold']!r}" if "empirical_threshold" in t else ""
+        n = f"{t['samples']} samples, {t['violations']} violations" if "samples" in t else t.get("note", "")
+        lines.append(f"       teacher: {t['verdict']} ({n}{extra})")
+    return lines
+
+
+def write_smt2(report: dict, directory: Path) -> None:
+    """Every query as SMT-LIB2, one file each, named in the report; the folder is built beside and renamed."""
+    directory = Path(directory)
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
+    try:
+        entries = [("split-rewrites", [report["split_rewrite_proof"]])]
+        stems = [Path(f).stem for f in report["specs"]]
+        unique = {f: (stem if stems.count(stem) == 1 else f"{stem}-{k}") for k, (f, stem) in
+                  enumerate(zip(report["specs"], stems))}
+        entries += [(f"{unique[p['spec_file']]}.{p['name']}", p.get("queries", []))
+                    for p in report["properties"] if "spec_file" in p]
+        for stem, queries in entries:
+            for k, qr in enumerate(queries):
+                if "smt2" not in qr:
+                    continue
+                name = f"{_safe(stem)}.{k}.smt2"
+                (tmp / name).write_text(qr["smt2"])
+                qr["smt2_file"] = name
+        os.chmod(tmp, 0o755)
+        if directory.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{directory.name}.old.", dir=directory.parent))
+            os.replace(directory, old / directory.name)
+            os.replace(tmp, directory)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, directory)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+
+
+def json_safe(obj):
+    """NaN and +-inf floats (e.g. in another stage's counterexample) as their exact text forms, so JSON stays strict."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return hex_float(obj)
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def strip_smt2(report: dict) -> dict:
+    """The report without the SMT-LIB2 texts (they go to --smt2 files; the report keeps their hashes)."""
+    def clean(qs):
+        return [{k: v for k, v in qr.items() if k != "smt2"} for qr in qs]
+
+    out = dict(report)
+    out["split_rewrite_proof"] = {k: v for k, v in report["split_rewrite_proof"].items() if k != "smt2"}
+    props = []
+    for p in report["properties"]:
+        p = dict(p)
+        if "queries" in p:
+            p["queries"] = clean(p["queries"])
+        props.append(p)
+    out["properties"] = props
+    return out
+
+
+def run_verify(args, teacher=None, teacher_source: str = "") -> int:
+    """The CLI entry: 0 when every property came out as expected and every counterexample replayed, else 1."""
+    report = verify(args.tree, args.spec, generated=getattr(args, "generated", None), teacher=teacher,
+                    teacher_source=teacher_source)
+    if getattr(args, "smt2", None) is not None:
+        write_smt2(report, args.smt2)
+    final = json_safe(strip_smt2(report))
+    if getattr(args, "report", None) is not None:
+        tree_mod.atomic_write(args.report, tree_mod.canonical_json(final))
+    s = final["summary"]
+    if s["bad_specs"]:
+        print(f"warning: the teacher itself violates {', '.join(s['bad_specs'])}: fix these specs")
+    if final["ok"]:
+        print(f"verify: {s['properties']} properties as expected in {s['seconds']:.2f} s")
+        return 0
+    what = ", ".join(s["failed"]) if s["failed"] else "the split rewrite proof"
+    print(f"verify: FAILED: {what} (of {s['properties']} properties, {s['seconds']:.2f} s)")
+    return 1

@@ -1,0 +1,295 @@
+"""Property specs: TOML files in verify/, read and checked into Property records (docs/VERIFICATION.md has the format)."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from treegen.errors import TreegenError
+from treegen.tree import Feature, Tree
+from treegen.verification.encoding import Box
+
+KINDS = ("output_bounds", "sign", "threshold", "equivalence")
+EXPECT = ("holds", "refuted")
+_CLAIM = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|<|>)\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
+_COMMON = {"name", "kind", "description", "expect", "box", "nonfinite", "teacher_samples"}
+_KEYS = {
+    "output_bounds": _COMMON | {"low", "high"},
+    "sign": _COMMON | {"claim"},
+    "threshold": _COMMON | {"claim", "feature", "direction", "at_most"},
+    "equivalence": _COMMON | {"other", "law", "tolerance"},
+}
+
+
+@dataclass(frozen=True)
+class Claim:
+    """'action op value', e.g. force >= 0."""
+
+    op: str
+    value: float
+    text: str
+
+    def holds(self, action: float) -> bool:
+        a = float(action)
+        return {">": a > self.value, ">=": a >= self.value, "<": a < self.value, "<=": a <= self.value}[self.op]
+
+
+@dataclass(frozen=True)
+class Law:
+    """A reference law over the reals: clip(bias + sum coefficient * input, low, high) (no clip when clip = false)."""
+
+    bias: float
+    coefficients: tuple[tuple[str, float], ...]
+    clip: bool = True
+
+
+@dataclass
+class Property:
+    name: str
+    kind: str
+    source: str  # "file: property 'name'", for messages
+    expect: str = "holds"
+    description: str = ""
+    box: Box = field(default_factory=Box)
+    claim: Claim | None = None
+    low: float | None = None
+    high: float | None = None
+    feature: str | Feature | None = None  # threshold: a tree feature's name or a feature defined in the spec
+    direction: str = "above"
+    at_most: float | None = None
+    other: Path | None = None
+    law: Law | None = None
+    tolerance: float = 0.0
+    teacher_samples: int = 10000
+    raw: dict = field(default_factory=dict)
+
+
+@dataclass
+class SpecFile:
+    path: Path
+    properties: list[Property]
+    seed: int = 0
+
+
+def load_spec(path: Path | str) -> SpecFile:
+    """Read and check one spec file; a mistake raises TreegenError naming the file, the property and the field."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise TreegenError(f"{path}: no such spec file") from None
+    except IsADirectoryError:
+        raise TreegenError(f"{path}: is a directory, not a spec file") from None
+    except UnicodeDecodeError:
+        raise TreegenError(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as e:
+        raise TreegenError(f"{path}: not valid TOML ({e})") from None
+    unknown = set(data) - {"property", "seed", "description"}
+    if unknown:
+        raise TreegenError(f"{path}: unknown top-level key {sorted(unknown)[0]!r} (expected [[property]] tables)")
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise TreegenError(f"{path}: 'seed' must be an integer")
+    raw_props = data.get("property", [])
+    if not isinstance(raw_props, list) or not raw_props:
+        raise TreegenError(f"{path}: no [[property]] tables")
+    props, names = [], set()
+    for k, raw in enumerate(raw_props):
+        prop = _property(path, k, raw)
+        if prop.name in names:
+            raise TreegenError(f"{path}: property name {prop.name!r} is used twice")
+        names.add(prop.name)
+        props.append(prop)
+    return SpecFile(path, props, seed)
+
+
+def _property(path: Path, k: int, raw: dict) -> Property:
+    where = f"{path}: property[{k}]"
+
+    def fail(msg):
+        raise TreegenError(f"{where}: {msg}")
+
+    if not isinstance(raw, dict):
+        fail("expected a table")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name:
+        fail("'name' (a non-empty string) is missing")
+    where = f"{path}: property {name!r}"
+    kind = raw.get("kind")
+    if kind not in KINDS:
+        fail(f"'kind' must be one of {', '.join(KINDS)}, got {kind!r}")
+    extra = set(raw) - _KEYS[kind]
+    if extra:
+        fail(f"unknown key {sorted(extra)[0]!r} for kind {kind!r} (allowed: {', '.join(sorted(_KEYS[kind]))})")
+    expect = raw.get("expect", "holds")
+    if expect not in EXPECT:
+        fail(f"'expect' must be 'holds' or 'refuted', got {expect!r}")
+    prop = Property(name=name, kind=kind, source=where, expect=expect, raw=raw,
+                    description=_str(raw, "description", "", fail),
+                    box=_box(raw, fail), teacher_samples=_int(raw, "teacher_samples", 10000, fail))
+    if kind == "output_bounds":
+        prop.low, prop.high = _num(raw, "low", None, fail), _num(raw, "high", None, fail)
+        if prop.low is not None and prop.high is not None and not prop.low <= prop.high:
+            fail(f"'low' {prop.low} is above 'high' {prop.high}")
+    elif kind in ("sign", "threshold"):
+        prop.claim = _claim(raw, fail)
+    if kind == "threshold":
+        if prop.box.nonfinite:
+            fail("a threshold is computed over finite states: remove 'nonfinite'")
+        prop.feature = _feature(raw.get("feature"), fail)
+        prop.direction = raw.get("direction", "above")
+        if prop.direction not in ("above", "below"):
+            fail(f"'direction' must be 'above' (feature > c implies the claim) or 'below', got {prop.direction!r}")
+        prop.at_most = _num(raw, "at_most", None, fail)
+    if kind == "equivalence":
+        has_other, has_law = "other" in raw, "law" in raw
+        if has_other == has_law:
+            fail("give exactly one of 'other' (a tree file) or 'law' (a reference law)")
+        if has_other:
+            if not isinstance(raw["other"], str):
+                fail("'other' must be a path (relative to the spec file)")
+            prop.other = (path.parent / raw["other"]).resolve()
+        else:
+            prop.law = _law(raw["law"], fail)
+            if prop.box.nonfinite:
+                fail("a reference law is defined on finite states only: remove 'nonfinite'")
+        prop.tolerance = _num(raw, "tolerance", 0.0, fail)
+        if prop.tolerance < 0:
+            fail("'tolerance' must be >= 0")
+    return prop
+
+
+def _str(raw, key, default, fail):
+    v = raw.get(key, default)
+    if not isinstance(v, str):
+        fail(f"{key!r} must be a string")
+    return v
+
+
+def _int(raw, key, default, fail):
+    v = raw.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        fail(f"{key!r} must be a non-negative integer")
+    return v
+
+
+def _num(raw, key, default, fail):
+    if key not in raw:
+        return default
+    v = raw[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        fail(f"{key!r} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _box(raw, fail) -> Box:
+    box = raw.get("box", {})
+    if not isinstance(box, dict):
+        fail("'box' must be a table of input = [low, high]")
+    bounds = {}
+    for name, b in box.items():
+        if (not isinstance(b, list) or len(b) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                                            or not math.isfinite(v) for v in b)):
+            fail(f"box.{name} must be [low, high] with finite numbers, got {b!r}")
+        lo, hi = float(b[0]), float(b[1])
+        if not lo <= hi:
+            fail(f"box.{name}: low {lo} is above high {hi}")
+        bounds[name] = (lo, hi)
+    nonfinite = raw.get("nonfinite", False)
+    if not isinstance(nonfinite, bool):
+        fail("'nonfinite' must be true or false")
+    return Box(bounds, nonfinite)
+
+
+def _claim(raw, fail) -> Claim:
+    text = raw.get("claim")
+    m = _CLAIM.match(text) if isinstance(text, str) else None
+    if not m:
+        fail(f"'claim' must read like \"force >= 0\" (the action, one of < <= > >=, a number), got {text!r}")
+    return Claim(m.group(2), float(m.group(3)), text.strip())
+
+
+def _feature(v, fail):
+    if isinstance(v, str) and v:
+        return v
+    if isinstance(v, dict):
+        name, bias, terms = v.get("name", "feature"), v.get("bias", 0.0), v.get("terms")
+        if not isinstance(terms, dict) or not terms:
+            fail("feature.terms must be a table of input = coefficient (evaluated in the order written)")
+        for key, c in list(terms.items()) + [("bias", bias)]:
+            if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c):
+                fail(f"feature {key} must be a finite number, got {c!r}")
+        return {"name": str(name), "bias": float(bias), "terms": [(k, float(c)) for k, c in terms.items()]}
+    fail("'feature' must name a feature of the tree or be a table {name, bias, terms = {input = coefficient}}")
+
+
+def _law(v, fail) -> Law:
+    if not isinstance(v, dict):
+        fail("'law' must be a table {bias, coefficients = {input = number}, clip}")
+    extra = set(v) - {"bias", "coefficients", "clip"}
+    if extra:
+        fail(f"law: unknown key {sorted(extra)[0]!r}")
+    coefs = v.get("coefficients", {})
+    if not isinstance(coefs, dict):
+        fail("law.coefficients must be a table of input = number (omit it for a constant law)")
+    items = []
+    for k, c in coefs.items():
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c):
+            fail(f"law.coefficients.{k} must be a finite number")
+        items.append((k, float(c)))
+    bias = v.get("bias", 0.0)
+    if isinstance(bias, bool) or not isinstance(bias, (int, float)) or not math.isfinite(bias):
+        fail("law.bias must be a finite number")
+    clip = v.get("clip", True)
+    if not isinstance(clip, bool):
+        fail("law.clip must be true or false")
+    return Law(float(bias), tuple(items), clip)
+
+
+def bind(prop: Property, tree: Tree) -> None:
+    """Check a property's names against a tree: box inputs, the claim's action, the threshold feature, the law."""
+    def fail(msg):
+        raise TreegenError(f"{prop.source}: {msg}")
+
+    for name in prop.box.bounds:
+        if name not in tree.inputs:
+            fail(f"box input {name!r} is not one of the tree's inputs {list(tree.inputs)}")
+    if prop.claim is not None:
+        m = _CLAIM.match(prop.claim.text)
+        if m.group(1) not in (tree.action_name, "action"):
+            fail(f"the claim is about {m.group(1)!r}, but the tree's action is {tree.action_name!r}")
+    if prop.law is not None:
+        for name, _ in prop.law.coefficients:
+            if name not in tree.inputs:
+                fail(f"law input {name!r} is not one of the tree's inputs {list(tree.inputs)}")
+    if prop.other is not None:
+        from treegen import tree as tree_mod
+
+        other = tree_mod.load(prop.other)
+        if other.inputs != tree.inputs:
+            fail(f"{prop.other} has inputs {list(other.inputs)}, the tree has {list(tree.inputs)}")
+    if prop.kind == "threshold":
+        threshold_feature(prop, tree)
+
+
+def threshold_feature(prop: Property, tree: Tree) -> Feature:
+    """The feature a threshold property is about, as a Feature over the tree's inputs."""
+    if isinstance(prop.feature, str):
+        for f in tree.features:
+            if f.name == prop.feature:
+                return f
+        raise TreegenError(f"{prop.source}: feature {prop.feature!r} is not one of the tree's features "
+                           f"{[f.name for f in tree.features]} (or define it: feature = {{name, bias, terms}})")
+    terms = []
+    for name, c in prop.feature["terms"]:
+        if name not in tree.inputs:
+            raise TreegenError(f"{prop.source}: feature input {name!r} is not one of the tree's inputs")
+        terms.append((tree.inputs.index(name), c))
+    return Feature(prop.feature["name"], tuple(terms), prop.feature["bias"])
