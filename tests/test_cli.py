@@ -47,3 +47,9 @@ def test_console_script_exit_code():
     r = subprocess.run([sys.executable, "-m", "treegen.cli", "explain", "nope.json", "0,0,0,0"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv", [["evaluate", TREE, "--episodes", "0"], ["export"], ["nonsense"]])
+def test_usage_mistakes_are_one_line(argv):
+    r = subprocess.run([sys.executable, "-m", "treegen.cli", *argv], capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "error:" in r.stderr

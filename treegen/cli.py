@@ -15,6 +15,17 @@ from treegen.errors import TreegenError
 from treegen.tree import TreeFileError
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1 (argparse turns the ValueError into a one-line usage error)."""
+    value = int(text)
+    if value < 1:
+        raise ValueError(text)
+    return value
+
+
+positive_int.__name__ = "positive integer"
+
+
 def _print_json(obj) -> None:
     print(json.dumps(obj, indent=1, sort_keys=True))
 
@@ -49,7 +60,7 @@ def _add_distill(sub) -> None:
     p = sub.add_parser("distill", help="distil the teacher into a decision tree: writes tree.json and metrics.json")
     p.add_argument("--teacher", type=Path, default=None, help="teacher folder (default: the shipped teacher)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--episodes", type=int, default=50, help="closed-loop evaluation episodes")
+    p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop evaluation episodes")
     add_config_arguments(p, DistillConfig())
     p.set_defaults(func=_run_distill)
 
@@ -66,7 +77,7 @@ def _add_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="closed-loop metrics of a tree file (and the teacher beside it)")
     p.add_argument("tree", type=Path)
     p.add_argument("--teacher", type=Path, default=None)
-    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--episodes", type=positive_int, default=50)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--report", type=Path, default=None, help="write the metrics as JSON here")
     p.set_defaults(func=_run_evaluate)
@@ -83,8 +94,8 @@ def _run_evaluate(a) -> int:
 def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="the ablation table: feature sets, noise, DAgger, depth, over data seeds")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seeds", type=positive_int, default=5)
+    p.add_argument("--episodes", type=positive_int, default=50)
     p.add_argument("--jobs", type=int, default=-1, help="joblib workers (-1: all cores)")
     p.add_argument("--grid", choices=("ablation", "default-seeds"), default="ablation")
     p.add_argument("--teacher", type=Path, default=None)
@@ -103,7 +114,7 @@ def _add_pipeline(sub) -> None:
     p = sub.add_parser("pipeline", help="every stage on defaults into one folder")
     p.add_argument("--out", type=Path, default=Path("out"))
     p.add_argument("--teacher", type=Path, default=None)
-    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--episodes", type=positive_int, default=50)
     p.set_defaults(func=_run_pipeline)
 
 
@@ -252,8 +263,17 @@ def _run_report(a) -> int:
     return run_report(a, collect)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage mistakes as one line (the usage is one `--help` away)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="treegen", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="treegen", description="Distil a deep-RL policy into a small decision-tree controller you "
+                     "can read, verify with Z3, and run anywhere. Each stage is a subcommand; the main job is "
+                     "`treegen pipeline`.")
     parser.add_argument("--version", action="version", version=f"treegen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_teacher, _add_distill, _add_evaluate, _add_sweep, _add_pipeline, _add_explain,

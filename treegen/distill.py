@@ -72,7 +72,7 @@ def q_range_weights(teacher, states: np.ndarray, n_grid: int) -> np.ndarray:
     return q.max(axis=1) - q.min(axis=1)
 
 
-def _fit(cfg: DistillConfig, feats, states, labels, weights, rng):
+def _fit(cfg: DistillConfig, feats, states, labels, weights):
     from sklearn.tree import DecisionTreeRegressor
 
     from treegen.sklearn_reader import tree_from_sklearn
@@ -92,9 +92,9 @@ def distill(cfg: DistillConfig, teacher, progress: bool = False):
 
     validate_config(cfg)
     rng = np.random.default_rng([cfg.seed, 1])
-    states, labels, weights = noisy_oracle(teacher.act, cfg.rollout_episodes, cfg.rollout_steps, cfg.sigma, seed=cfg.seed * 10_007,
-                                           init_noise=cfg.init_noise, emphasis_seconds=cfg.emphasis_seconds,
-                                           emphasis_weight=cfg.emphasis_weight)
+    states, labels, weights = noisy_oracle(teacher.act, cfg.rollout_episodes, cfg.rollout_steps, cfg.sigma,
+                                           seed=cfg.seed * 10_007, init_noise=cfg.init_noise,
+                                           emphasis_seconds=cfg.emphasis_seconds, emphasis_weight=cfg.emphasis_weight)
     feats = features.build(cfg.features, cfg.kd, states, labels)
 
     def fit(s, y, w):
@@ -102,7 +102,7 @@ def distill(cfg: DistillConfig, teacher, progress: bool = False):
             p = w * q_range_weights(teacher, s, cfg.q_grid)
             idx = rng.choice(len(s), size=len(s), replace=True, p=p / p.sum())
             s, y, w = s[idx], y[idx], np.ones(len(idx))
-        return _fit(cfg, feats, s, y, w, rng)
+        return _fit(cfg, feats, s, y, w)
 
     tree = fit(states, labels, weights)
     info = {"samples": int(len(states)), "iterations": []}
@@ -121,8 +121,9 @@ def distill(cfg: DistillConfig, teacher, progress: bool = False):
             if it == cfg.dagger_iters or val["success_rate"] == 1.0:
                 break
             # DAgger: states the student visits (with the same exploration noise), labelled by the teacher
-            traj = rollout(tree.predict, cfg.rollout_episodes, cfg.rollout_steps, seed=cfg.seed * 10_007 + 100_000 * (it + 1),
-                           init_noise=cfg.init_noise, action_noise=cfg.sigma)
+            traj = rollout(tree.predict, cfg.rollout_episodes, cfg.rollout_steps,
+                           seed=cfg.seed * 10_007 + 100_000 * (it + 1), init_noise=cfg.init_noise,
+                           action_noise=cfg.sigma)
             new = traj.visited_states()
             states = np.concatenate([states, new])
             labels = np.concatenate([labels, teacher.act(new)])
@@ -160,5 +161,5 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
     metrics = {"tree": tree_m, "teacher": teacher_m}
     out_dir = Path(out_dir)
     tree_mod.save(tree, out_dir / "tree.json")
-    write_json(out_dir / "metrics.json", {**metrics, **{k: tree_m[k] for k in tree_m}})
+    write_json(out_dir / "metrics.json", {**metrics, **tree_m, "tree_sha256": tree.sha256})
     return metrics

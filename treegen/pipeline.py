@@ -27,7 +27,7 @@ def run_pipeline(out: Path, teacher_dir=None, episodes: int = 50) -> int:
         ("cosim", ["cosim", str(export_dir / "treegen_controller.fmu"), "--tree", str(tree), "--episodes",
                    str(episodes), "--report", str(out / "cosim.json")]),
         ("report", ["report", str(tree), "--out", str(out / "report"), "--verify-report", str(out / "verify.json"),
-                    *teacher]),
+                    "--metrics", str(out / "metrics.json"), *teacher]),
     ]
     for name, argv in stages:
         print(f"== {name}: treegen {' '.join(argv)}", flush=True)

@@ -71,9 +71,10 @@ def build(context: dict) -> bytes:
         for member, text in texts.items():
             if member.startswith("sources/"):
                 (src / member.removeprefix("sources/")).write_text(text)
-        lib = Path(tmp) / f"{name}.so"
-        compile_shared([str(src / WRAPPER_SOURCE), str(src / f"{name}.c")], lib, include_dirs=[src, fmi2_headers()])
-        binary = lib.read_bytes()
+        # relative paths from inside the build folder: no temporary path ends up in the binary
+        compile_shared([f"sources/{WRAPPER_SOURCE}", f"sources/{name}.c"], Path(f"{name}.so"),
+                       include_dirs=["sources", fmi2_headers()], cwd=tmp)
+        binary = (Path(tmp) / f"{name}.so").read_bytes()
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         members = {**{k: v.encode() for k, v in texts.items()}, f"binaries/linux64/{name}.so": binary}
@@ -110,9 +111,9 @@ def fmi2_headers() -> Path:
     raise TreegenError("the FMI 2.0 headers (fmi2Functions.h) were not found; install fmpy, which ships them")
 
 
-def compile_shared(sources: list[str], out: Path, include_dirs=(), extra_flags=()) -> None:
+def compile_shared(sources: list[str], out: Path, include_dirs=(), extra_flags=(), cwd=None) -> None:
     """Compile C sources into a shared library; a compiler failure is a TreegenError with its output."""
     cmd = [*c_compiler(), *CFLAGS, *extra_flags, *[f"-I{d}" for d in include_dirs], *sources, "-o", str(out)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
     if proc.returncode != 0:
         raise TreegenError(f"the C compiler failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")

@@ -29,6 +29,10 @@ GENERATED_NAMES = frozenset("""
 """.split())
 
 
+# Macros of <float.h> (which the C includes) and the FMI namespace: a local of that name would be replaced.
+RESERVED_PREFIXES = ("FLT_", "DBL_", "LDBL_", "DECIMAL_DIG", "fmi2", "FMI2", "MODEL_")
+
+
 def number(x: float) -> str:
     """The exact text of a float64 for Python, C99 and XML: the shortest repr that reads back to the same bits.
 
@@ -42,11 +46,12 @@ def number(x: float) -> str:
     return text
 
 
-def identifier(name: str, where: str) -> str:
+def identifier(name: str, where: str, reserved_prefixes: tuple[str, ...] = ()) -> str:
     """name, if it is safe to emit as an identifier in every target; otherwise a TreegenError naming `where`."""
     if not isinstance(name, str) or not SAFE_NAME.fullmatch(name):
         raise TreegenError(f"{where}: {name!r} is not a safe name to emit (it must match "
                            f"{SAFE_NAME.pattern}: a letter, then letters, digits or '_', at most 63 characters)")
-    if keyword.iskeyword(name) or name in C_KEYWORDS or name in GENERATED_NAMES:
+    if keyword.iskeyword(name) or name in C_KEYWORDS or name in GENERATED_NAMES \
+            or name.startswith(RESERVED_PREFIXES + tuple(reserved_prefixes)):
         raise TreegenError(f"{where}: {name!r} is reserved in Python, C or the generated code; rename it")
     return name

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 from treegen import __version__
+from treegen.errors import TreegenError
 from treegen.export.formatting import identifier, number
 from treegen.tree import Tree, float32_le_bound
 
@@ -20,12 +21,13 @@ from treegen.tree import Tree, float32_le_bound
 def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
     """The context dict for one tree exported under `name` (module name, C prefix, modelIdentifier)."""
     identifier(name, "export name (--name)")
-    inputs = [identifier(n, f"{source}: field 'inputs[{i}]'") for i, n in enumerate(tree.inputs)]
-    identifier(tree.action_name, f"{source}: field 'action.name'")
+    macros = (name.upper() + "_",)  # the header's macros: <NAME>_N_INPUTS, ...
+    inputs = [identifier(n, f"{source}: field 'inputs[{i}]'", macros) for i, n in enumerate(tree.inputs)]
+    identifier(tree.action_name, f"{source}: field 'action.name'", macros)
     if tree.action_name in inputs:
         raise _clash(source, "action.name", tree.action_name)
     for k, f in enumerate(tree.features):
-        identifier(f.name, f"{source}: field 'features[{k}].name'")
+        identifier(f.name, f"{source}: field 'features[{k}].name'", macros)
 
     used_features = sorted({nd.feature for nd in tree.nodes if not nd.is_leaf})
     feature_vars = _feature_variables(tree, inputs)
@@ -70,9 +72,7 @@ def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
     }
 
 
-def _clash(source: str, field: str, name: str):
-    from treegen.errors import TreegenError
-
+def _clash(source: str, field: str, name: str) -> TreegenError:
     return TreegenError(f"{source}: field '{field}': {name!r} is also the name of an input; rename one of them")
 
 

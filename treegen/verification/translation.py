@@ -2,14 +2,20 @@
 
 The emitted code is parsed back (Python with `ast`; C with pycparser after the system C preprocessor) and
 executed symbolically over Z3 float64 inputs, NaN, +-inf, -0 and subnormals included, giving one term for the
-value it returns. The tree file's function is encoded independently from its own semantics (features in
-float64 in file order, NaN to `missing`, else left iff float32(v) <= threshold, the float32 cast modelled as
-an IEEE round-to-nearest-even conversion), so the proof also covers the exporters' float32_le_bound rewrite
-and their simplifications. Z3 then checks that the two terms can differ; unsat is a proof, a model a
-counterexample. Only the subset of Python and C the exporters emit is understood; anything else is an error.
+value it returns. The tree file's function is encoded independently, from the file's own semantics (features in
+float64 in file order, NaN to `missing`, else left iff float32(v) <= threshold, the float32 cast an IEEE
+round-to-nearest-even conversion), so the proof also covers the exporters' float32_le_bound rewrite and their
+simplifications. Only the subset of Python and C the exporters emit is understood; anything else is an error.
+
+Bit-blasting both whole terms at once does not finish in minutes (two different adders behind a shared
+multiplier), so the claim is split (see `_prove_equal`): the compared expressions are matched to the tree's
+features by a small rewrite system that keeps every comparison's outcome (documented at `_normalise`), each
+node's float32 test is proved equal to one float64 comparison by Z3, and Z3 then compares the two decision
+structures over free feature variables. A difference found there is searched for among real inputs, so every
+counterexample is a real input on which the tree module and the code disagree.
 
 C is read as ISO C99 with FLT_EVAL_METHOD 0 and no contraction (each operation rounded once), which is what
-the emitted source pins with #error and FP_CONTRACT pragmas.
+the emitted source pins with #error and FP_CONTRACT pragmas; the report's `assumptions` say whether it does.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from __future__ import annotations
 import ast
 import math
 import os
+import re
 import shlex
 import shutil
 import struct
@@ -56,7 +63,11 @@ def validate_translation(tree, path, language: str, rlimit: int = DEFAULT_RLIMIT
         raise TreegenError(f"{path}: no such generated source file")
     started = time.perf_counter()
     inputs = [z3.FP(f"in_{i}_{name}", F64) for i, name in enumerate(t.inputs)]
-    code = python_act_term(path, inputs) if lang == "py" else c_act_term(path, inputs)
+    assumptions = ["float64 inputs and IEEE 754 binary64 arithmetic, round to nearest even, one rounding per operation"]
+    if lang == "py":
+        code = python_act_term(path, inputs)
+    else:
+        code = c_act_term(path, inputs, assumptions)
     prover = _Prover(rlimit)
     verdict, witness, method = _prove_equal(t, inputs, code, prover)
     function = "act" if lang == "py" else "<prefix>_act"
@@ -70,6 +81,7 @@ def validate_translation(tree, path, language: str, rlimit: int = DEFAULT_RLIMIT
         "rlimit_budget": int(rlimit),
         "method": method,
         "queries": prover.queries,
+        "assumptions": assumptions,
         "language": lang,
         "path": str(path),
         "tree_sha256": t.sha256,
@@ -97,7 +109,7 @@ class _Prover:
 
     def check(self, *constraints):
         """(z3 result, model or None) for the conjunction of constraints, within what is left of the budget."""
-        solver = z3.Solver()
+        solver = z3.Then("simplify", "fpa2bv", "simplify", "bit-blast", "sat").solver()
         left = self.budget - self.used
         if left <= 0:
             self.reason = "rlimit budget spent"
@@ -119,21 +131,28 @@ class _Prover:
 def _prove_equal(t: tree_mod.Tree, inputs: list, code, prover: _Prover):
     """(verdict, model with the inputs or None, method). Abstraction first, the whole query as a fallback.
 
-    1. Each expression the code compares is proved equal (as far as any comparison can tell: both NaN or
-       fpEQ) to one of the tree's features, and replaced by a fresh float64 variable for that feature.
-    2. Each tree node's test If(isNaN v, missing, float32(v) <= t) is proved equal to the single float64
-       comparison the exporters are meant to emit, and replaced by it.
-    3. The two abstracted terms are compared. Unsat proves the claim (every replacement was an equivalence and
-       the feature variables range over more values than the features can take together). Sat gives a region
-       (the tests along both paths), which is searched for real inputs; a region with none is blocked, repeat.
+    1. Each expression the code compares is matched to one of the tree's features: both are normalised with
+       rules that keep every comparison's outcome (see `_normalise`) and must then be the same term. Each is
+       replaced by a fresh float64 variable for that feature.
+    2. Each tree node's test If(isNaN v, missing, float32(v) <= t) is proved by Z3 equal, for every float64 v,
+       to the single comparison the exporters are meant to emit, and replaced by it.
+    3. Z3 compares the two abstracted terms. Unsat proves the claim: every replacement kept the outcome of every
+       test, and the feature variables range over at least the values the features can take together. Sat
+       gives a region (the tests along both paths), which is searched for real inputs; a region without any
+       is ruled out and the comparison repeated.
     """
     features = _feature_terms(t, inputs)
     variables = [z3.FP(f"feature_{k}", F64) for k in range(len(features))]
-    mapping = _match_compared_expressions(code, features, variables, inputs, prover)
-    if mapping is None:
-        return _monolithic(t, inputs, code, prover)
-    code_abs = z3.substitute(code, *mapping) if mapping else code
-    if not _only_compared(code_abs, variables, inputs):
+    normal_code = _normalise_compared(code, {})
+    normal_features = [_normalise(f, {}) for f in features]
+    mapping = {}
+    for operand in _compared_operands(normal_code):
+        k = next((k for k, f in enumerate(normal_features) if f.eq(operand)), None)
+        if k is None:
+            return _monolithic(t, inputs, code, prover)
+        mapping[operand.get_id()] = (operand, variables[k])
+    code_abs = z3.substitute(normal_code, *mapping.values()) if mapping else normal_code
+    if not _only_compared(code_abs, variables):
         return _monolithic(t, inputs, code, prover)
     tree_abs = tree_term(t, variables, atom=lambda nd, v: _simple_test(nd, v, prover))
     abstract = [code_abs != tree_abs]
@@ -145,13 +164,12 @@ def _prove_equal(t: tree_mod.Tree, inputs: list, code, prover: _Prover):
         if result != z3.sat:
             return "unknown", None, "abstraction"
         region = _path_tests(code_abs, model) + _path_tests(tree_abs, model)
-        concrete = [z3.substitute(lit, *back) for lit in region]
-        result, witness = prover.check(*concrete)
-        if result == z3.sat:
+        result, witness = prover.check(*[z3.substitute(lit, *back) for lit in region])
+        if result == z3.sat and z3.is_true(witness.eval(code != tree_term(t, inputs), model_completion=True)):
             return "refuted", witness, "abstraction"
-        if result != z3.sat and result != z3.unsat:
+        if result != z3.unsat and result != z3.sat:
             return "unknown", None, "abstraction"
-        abstract.append(z3.Not(z3.And(*region)))  # no input reaches this region: rule it out
+        abstract.append(z3.Not(z3.And(*region)))  # no input reaches this region (or it shows no difference)
     return _monolithic(t, inputs, code, prover)
 
 
@@ -183,30 +201,97 @@ def _is_ground(e) -> bool:
     return not z3.z3util.get_vars(e)
 
 
-def _match_compared_expressions(code, features, variables, inputs, prover):
-    """[(expression, feature variable)] for every non-constant operand of a comparison in the code, or None
-    when one of them is not provably a tree feature."""
+def _constant(e):
+    """The float a ground float64 term stands for, or None (not ground, not float64, or NaN)."""
+    if not z3.is_fp(e) or e.sort() != F64 or not _is_ground(e):
+        return None
+    if z3.is_true(z3.simplify(z3.fpIsNaN(e))):
+        return None
+    bits = z3.simplify(z3.fpToIEEEBV(e)).as_long()
+    return struct.unpack("<d", struct.pack("<Q", bits))[0]
+
+
+def _normalise(e, memo):
+    """A float64 expression rewritten so that every comparison of it has the same outcome:
+    1*x -> x (exact), +0 + x and x + +0 -> x (at most the sign of a zero changes), x - y -> x + -y (IEEE
+    defines it so), c*x with c < 0 -> -((-c)*x) (rounding to nearest is symmetric), --x -> x. Changing the
+    sign of a zero inside +, -, * changes at most the sign of a zero result, so the rules compose; no rule
+    touches division, where it would not."""
+    key = e.get_id()
+    if key in memo:
+        return memo[key]
+    out = e
+    if z3.is_app(e) and e.num_args() and _constant(e) is None:
+        kids = [_normalise(c, memo) if z3.is_fp(c) else c for c in e.children()]
+        kind = e.decl().kind()
+        if kind == z3.Z3_OP_FPA_MUL and _is_rne(kids[0]):
+            a, b = kids[1], kids[2]
+            ca, cb = _constant(a), _constant(b)
+            if ca == 1.0:
+                out = b
+            elif cb == 1.0:
+                out = a
+            elif ca is not None and math.copysign(1.0, ca) < 0:
+                out = _normalise(z3.fpNeg(z3.fpMul(RNE, _fp64(-ca), b)), memo)
+            elif cb is not None and math.copysign(1.0, cb) < 0:
+                out = _normalise(z3.fpNeg(z3.fpMul(RNE, a, _fp64(-cb))), memo)
+            else:
+                out = z3.fpMul(RNE, a, b)
+        elif kind == z3.Z3_OP_FPA_ADD and _is_rne(kids[0]):
+            a, b = kids[1], kids[2]
+            if _is_positive_zero(a):
+                out = b
+            elif _is_positive_zero(b):
+                out = a
+            else:
+                out = z3.fpAdd(RNE, a, b)
+        elif kind == z3.Z3_OP_FPA_SUB and _is_rne(kids[0]):
+            out = _normalise(z3.fpAdd(RNE, kids[1], z3.fpNeg(kids[2])), memo)
+        elif kind == z3.Z3_OP_FPA_NEG:
+            inner = kids[0]
+            out = inner.children()[0] if z3.is_app(inner) and inner.decl().kind() == z3.Z3_OP_FPA_NEG else z3.fpNeg(inner)
+        else:
+            out = e.decl()(*kids)
+    memo[key] = out
+    return out
+
+
+def _is_rne(e) -> bool:
+    return z3.is_app(e) and e.decl().kind() == z3.Z3_OP_FPA_RM_NEAREST_TIES_TO_EVEN
+
+
+def _is_positive_zero(e) -> bool:
+    c = _constant(e)
+    return c == 0.0 and math.copysign(1.0, c) > 0
+
+
+def _normalise_compared(term, memo):
+    """The code term with `_normalise` applied to the operands of its comparisons only: a returned value keeps
+    its exact bits."""
+    key = term.get_id()
+    if key in memo:
+        return memo[key]
+    out = term
+    if z3.is_app(term) and term.num_args():
+        if term.decl().kind() in _COMPARISONS:
+            out = term.decl()(*[_normalise(c, {}) for c in term.children()])
+        else:
+            out = term.decl()(*[_normalise_compared(c, memo) for c in term.children()])
+    memo[key] = out
+    return out
+
+
+def _compared_operands(term) -> list:
     operands = {}
-    for e in _walk(code):
+    for e in _walk(term):
         if z3.is_app(e) and e.decl().kind() in _COMPARISONS:
             for child in e.children():
-                if child.get_id() not in operands and not _is_ground(child):
-                    operands[child.get_id()] = child
-    mapping = []
-    for operand in operands.values():
-        support = {str(v) for v in z3.z3util.get_vars(operand)}
-        candidates = [k for k, f in enumerate(features) if {str(v) for v in z3.z3util.get_vars(f)} == support]
-        for k in candidates:
-            f = features[k]
-            if prover.valid(z3.Or(z3.And(z3.fpIsNaN(operand), z3.fpIsNaN(f)), z3.fpEQ(operand, f))):
-                mapping.append((operand, variables[k]))
-                break
-        else:
-            return None
-    return mapping
+                if not _is_ground(child):
+                    operands.setdefault(child.get_id(), child)
+    return list(operands.values())
 
 
-def _only_compared(term, variables, inputs) -> bool:
+def _only_compared(term, variables) -> bool:
     """True when no input is left and each feature variable occurs only as an operand of a comparison."""
     names = {str(v) for v in variables}
     if {str(v) for v in z3.z3util.get_vars(term)} - names:
@@ -215,16 +300,26 @@ def _only_compared(term, variables, inputs) -> bool:
         if z3.is_app(e) and e.decl().kind() not in _COMPARISONS:
             if any(z3.is_const(c) and str(c) in names for c in e.children()):
                 return False
-    return term.get_id() not in {v.get_id() for v in variables}
+    return str(term) not in names
+
+
+_NODE_LEMMAS: dict = {}
 
 
 def _simple_test(nd, v, prover):
     """The node's test as one float64 comparison against float32_le_bound(threshold), NaN to its missing side,
-    if Z3 proves that equal to the file's float32 rule for every float64 v; else the rule itself."""
-    rule = _float32_rule(nd, v)
-    bound = _fp64(tree_mod.float32_le_bound(nd.threshold))
-    simple = z3.Not(z3.fpGT(v, bound)) if nd.missing_left else z3.fpLEQ(v, bound)
-    return simple if prover.valid(rule == simple) else rule
+    where Z3 proves that equal to the file's float32 rule for every float64 v; else the rule itself."""
+    bound = tree_mod.float32_le_bound(nd.threshold)
+    key = (struct.pack("<d", nd.threshold), struct.pack("<d", bound), nd.missing_left)
+
+    def form(x):
+        b = _fp64(bound)
+        return z3.Not(z3.fpGT(x, b)) if nd.missing_left else z3.fpLEQ(x, b)
+
+    if key not in _NODE_LEMMAS:  # one lemma per (threshold, missing side), over its own variable
+        x = z3.FP("lemma_v", F64)
+        _NODE_LEMMAS[key] = prover.valid(_float32_rule(nd, x) == form(x))
+    return form(v) if _NODE_LEMMAS[key] else _float32_rule(nd, v)
 
 
 def _path_tests(term, model) -> list:
@@ -434,12 +529,22 @@ def _py_bool(node, env, at):
 
 
 # C --------------------------------------------------------------------------------------------------------
-def c_act_term(path: Path, inputs: list) -> z3.FPRef:
-    """The value `<prefix>_act(obs)` in a C file returns, as a Z3 term (the file is preprocessed by cc -E)."""
+_CONTRACTION_PINS = re.compile(r'#\s*pragma\s+(STDC\s+FP_CONTRACT\s+OFF|GCC\s+optimize\s*\(\s*"fp-contract=off"\s*\))')
+
+
+def c_act_term(path: Path, inputs: list, assumptions: list | None = None) -> z3.FPRef:
+    """The value `<prefix>_act(obs)` in a C file returns, as a Z3 term (the file is preprocessed by cc -E).
+
+    C is read as ISO C99 with FLT_EVAL_METHOD 0 and no contraction; whether the preprocessed source pins
+    contraction off for this compiler is added to `assumptions`."""
     from pycparser import c_ast, c_parser
 
     where = str(path)
     text = _preprocess(path)
+    if assumptions is not None:
+        pinned = bool(_CONTRACTION_PINS.search(text))
+        assumptions.append("C: no fused multiply-add (" + ("pinned by a pragma in the source for this compiler"
+                           if pinned else "NOT pinned in the source: compile with -ffp-contract=off") + ")")
     try:
         unit = c_parser.CParser().parse(text, filename=where)
     except Exception as e:  # pycparser raises ParseError and plain errors for odd input

@@ -1,0 +1,229 @@
+"""Shared by the export, FMU and translation tests: compile and load exported code, and the states to test on."""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import math
+import shutil
+import subprocess
+import sys
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from treegen import tree as tree_mod
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE_TREE = ROOT / "tests" / "data" / "sample_tree.json"
+GENERATED = ROOT / "generated"
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+EXTRA_WARNINGS = ["-Wshadow", "-Wconversion", "-Wstrict-prototypes", "-Wmissing-prototypes", "-Wfloat-equal",
+                  "-Wdouble-promotion", "-Wcast-qual", "-Wundef"]
+F32_MAX = float(np.finfo(np.float32).max)
+
+# A loop over many states, so ctypes is crossed once per batch, not once per state.
+BATCH_HARNESS = r"""
+#include CONTROLLER_HEADER
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+void batch_act(const double *obs, long n, double *out);
+long batch_leaf(const double *obs, long n, int *leaf);
+void batch_act(const double *obs, long n, double *out)
+{
+    long i;
+    for (i = 0; i < n; i++) out[i] = CAT(PREFIX, _act)(obs + i * N_INPUTS);
+}
+long batch_leaf(const double *obs, long n, int *leaf)
+{
+    long i, longest = 0;
+    int nodes[MAX_PATH];
+    for (i = 0; i < n; i++) {
+        int k = CAT(PREFIX, _path)(obs + i * N_INPUTS, nodes);
+        leaf[i] = nodes[k - 1];
+        if (k > longest) longest = k;
+    }
+    return longest;
+}
+"""
+
+
+def c_compiler() -> str:
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler on this machine (cc/gcc): the C and FMU checks need one")
+    return cc
+
+
+def fmu_platform() -> None:
+    """Skip unless the FMU binary can be built here (linux64 only) and a C compiler is present."""
+    import platform
+
+    if not (sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")):
+        pytest.skip(f"the FMU's binary is built for linux64 only; this is {sys.platform} {platform.machine()}")
+    c_compiler()
+
+
+def cpu_has_fma() -> bool:
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return " fma " in flags.replace("\n", " ") and sys.platform.startswith("linux")
+
+
+def load_python(path: Path, module_name: str = "exported_controller"):
+    """Import an exported .py file as a module without touching sys.path."""
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class CBatch:
+    """A shared object built from an exported .c and the batch harness, called through ctypes."""
+
+    def __init__(self, c_file: Path, tree: tree_mod.Tree, workdir: Path, flags: list[str], tag: str):
+        name = c_file.stem
+        harness = workdir / f"harness_{tag}.c"
+        harness.write_text(BATCH_HARNESS)
+        so = workdir / f"batch_{tag}.so"
+        cmd = [c_compiler(), *flags, "-fPIC", "-shared", f"-I{c_file.parent}",
+               f'-DCONTROLLER_HEADER="{name}.h"', f"-DPREFIX={name}", f"-DN_INPUTS={len(tree.inputs)}",
+               f"-DMAX_PATH={tree.depth + 1}", str(c_file), str(harness), "-o", str(so)]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, f"{' '.join(cmd)}\n{proc.stderr}"
+        self.lib = ctypes.CDLL(str(so))
+        self.lib.batch_act.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
+        self.lib.batch_leaf.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
+        self.lib.batch_leaf.restype = ctypes.c_long
+        self.n_inputs = len(tree.inputs)
+
+    def act(self, states: np.ndarray) -> np.ndarray:
+        s = np.ascontiguousarray(states, dtype=np.float64)
+        out = np.empty(len(s))
+        self.lib.batch_act(s.ctypes.data, len(s), out.ctypes.data)
+        return out
+
+    def leaves(self, states: np.ndarray) -> tuple[np.ndarray, int]:
+        s = np.ascontiguousarray(states, dtype=np.float64)
+        out = np.empty(len(s), dtype=np.intc)
+        longest = self.lib.batch_leaf(s.ctypes.data, len(s), out.ctypes.data)
+        return out.astype(np.int64), int(longest)
+
+
+# --- states -------------------------------------------------------------------------------------------------
+def random_states(rng, n: int, scale=(0.5, 0.1, 0.5, 0.5)) -> np.ndarray:
+    """Normal states whose spread varies row to row over three decades, so every threshold is straddled."""
+    spread = rng.choice([0.03, 0.3, 1.0, 3.0], size=(n, 1))
+    return rng.normal(size=(n, len(scale))) * np.asarray(scale) * spread
+
+
+def base_states(tree: tree_mod.Tree, rng, n: int) -> np.ndarray:
+    """random_states sized to the tree's inputs (the pendulum's spread for its four, unit spread otherwise)."""
+    return random_states(rng, n, (0.5, 0.1, 0.5, 0.5) if len(tree.inputs) == 4 else (1.0,) * len(tree.inputs))
+
+
+def node_values(threshold: float) -> list[float]:
+    """The values a split must be tested at: the threshold, the float32 bound, and one float64 and one
+    float32 step either side of each."""
+    bound = tree_mod.float32_le_bound(threshold)
+    with np.errstate(over="ignore"):
+        f = np.float32(threshold)
+        f32 = [float(f), float(np.nextafter(f, np.float32(np.inf))), float(np.nextafter(f, np.float32(-np.inf)))]
+    values = {threshold, math.nextafter(threshold, math.inf), math.nextafter(threshold, -math.inf),
+              bound, math.nextafter(bound, math.inf), math.nextafter(bound, -math.inf), *f32}
+    return sorted(v for v in values if math.isfinite(v))
+
+
+def states_with_feature(tree: tree_mod.Tree, k: int, value: float, base: np.ndarray) -> np.ndarray:
+    """Copies of base rows whose feature k equals value exactly (rows where that cannot be hit are dropped)."""
+    f = tree.features[k]
+    out = []
+    for r, row in enumerate(base):
+        s = row.copy()
+        if f.bias == 0.0 and len(f.terms) == 1:
+            i, c = f.terms[0]
+            s[i] = value / c
+        else:  # solve for the first term's input, then step it until the float64 evaluation hits value
+            i, c = f.terms[0]
+            if r == 0:
+                for j, _ in f.terms[1:]:
+                    s[j] = 0.0  # one exact row: the other terms vanish
+            rest = f.bias + sum(cj * s[j] for j, cj in f.terms[1:])
+            s[i] = (value - rest) / c
+        for _ in range(64):
+            got = tree_mod.feature_values([f], s[None, :])[0, 0]
+            if got == value:
+                out.append(s)
+                break
+            i, c = f.terms[0]
+            s[i] = math.nextafter(s[i], math.inf if (got < value) == (c > 0) else -math.inf)
+    return np.array(out).reshape(-1, base.shape[1])
+
+
+def threshold_states(tree: tree_mod.Tree, rng, per_value: int = 3) -> np.ndarray:
+    """For every internal node, states whose tested feature sits exactly on each of node_values."""
+    rows = []
+    for nd in tree.nodes:
+        if nd.is_leaf:
+            continue
+        for v in node_values(nd.threshold):
+            rows.append(states_with_feature(tree, nd.feature, v, base_states(tree, rng, per_value)))
+    return np.concatenate(rows)
+
+
+def special_states(tree: tree_mod.Tree, rng, n_base: int = 300) -> np.ndarray:
+    """NaN, +-inf and float32-overflowing values in each input, in pairs, and all at once."""
+    n = len(tree.inputs)
+    specials = [math.nan, math.inf, -math.inf, 1e39, -1e39, 1e308, -1e308, F32_MAX, -F32_MAX,
+                math.nextafter(F32_MAX, math.inf), 5e-324, -0.0]
+    base = base_states(tree, rng, n_base)
+    rows = []
+    for i in range(n):
+        for v in specials:
+            s = base.copy()
+            s[:, i] = v
+            rows.append(s)
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                for a, b in ((math.inf, -math.inf), (math.inf, math.inf), (math.nan, math.inf), (-math.inf, 1e308)):
+                    s = base[:20].copy()
+                    s[:, i], s[:, j] = a, b
+                    rows.append(s)
+    for v in (math.nan, math.inf, -math.inf):
+        rows.append(np.full((1, n), v))
+    return np.concatenate(rows)
+
+
+def fma_sensitive_states(tree: tree_mod.Tree, rng, tries: int = 400) -> np.ndarray:
+    """States where a fused multiply-add would send a two-term feature (x_i + c * x_j) across a node's bound."""
+    rows = []
+    for nd in tree.nodes:
+        if nd.is_leaf:
+            continue
+        f = tree.features[nd.feature]
+        if f.bias != 0.0 or len(f.terms) != 2 or f.terms[0][1] != 1.0:
+            continue
+        (i, _), (j, c) = f.terms
+        bound = tree_mod.float32_le_bound(nd.threshold)
+        for target in (bound, math.nextafter(bound, math.inf)):
+            for _ in range(tries // 2):
+                s = base_states(tree, rng, 1)[0]
+                p = c * s[j]
+                s[i] = target - p
+                if s[i] + p != target:
+                    continue
+                fused = float(Fraction(s[i]) + Fraction(c) * Fraction(s[j]))  # correctly rounded, like fma
+                if (fused <= bound) != (target <= bound):
+                    rows.append(s)
+    return np.array(rows).reshape(-1, len(tree.inputs))
+
+
+def same(a, b) -> np.ndarray:
+    """Element-wise equal, NaN equal to NaN."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return (a == b) | (np.isnan(a) & np.isnan(b))
