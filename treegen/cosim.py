@@ -23,7 +23,7 @@ import numpy as np
 from treegen import plant
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
-from treegen.evaluate import DEADBAND, EVAL_SEED, closed_loop_metrics, sign_switches_per_s
+from treegen.evaluate import DEADBAND, EVAL_SEED, closed_loop_metrics, format_cell, sign_switches_per_s
 from treegen.rollouts import Trajectories
 
 PUSH_DOF = {"cart": 0, "pole": 1}  # index into qfrc_applied: the slider's force (N), the hinge's torque (N m)
@@ -620,7 +620,7 @@ def format_table(result: dict) -> str:
     """The summary as a plain-text table (one row per policy) and the FMU-versus-tree verdict."""
     sc = result["scenario"]
     head = ["policy"] + list(METRICS)
-    lines = [head] + [[name] + [_fmt(m.get(c)) for c in METRICS] for name, m in result["summary"].items()]
+    lines = [head] + [[name] + [format_cell(m.get(c)) for c in METRICS] for name, m in result["summary"].items()]
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     last_seed = sc["seed"] + sc["episodes"] - 1
     out = [f"FMU {result['fmu']['path']} against tree {result['tree_file']} (sha256 {result['tree_sha256'][:12]}...): "
@@ -629,7 +629,7 @@ def format_table(result: dict) -> str:
     match = result["match"]
     n_ep = len(result["episodes"])
     out.append(f"FMU vs tree: {n_ep} episodes, {match['fmu_steps_checked']} FMU steps checked: "
-               f"max |force_fmu - force_tree| = {_fmt(match['max_action_diff'])}, trajectories "
+               f"max |force_fmu - force_tree| = {format_cell(match['max_action_diff'])}, trajectories "
                f"{'identical' if match['identical_trajectories'] else 'DIFFER'}")
     out += [f"note: {n}" for n in result["notes"]]
     d = match["first_difference"]
@@ -638,14 +638,6 @@ def format_table(result: dict) -> str:
         out.append(f"MISMATCH: first difference in episode {d['episode']} (seed {d['seed']}) at step {d['step']} "
                    f"({d['kind']}): state [{state}], FMU force {d['fmu']!r}, tree force {d['tree']!r}")
     return "\n".join(out)
-
-
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
 
 
 def _parse_floats(text: str, option: str) -> tuple[float, ...]:

@@ -116,12 +116,13 @@ def format_table(result: dict, rows=("teacher", "tree")) -> str:
     lines = [head]
     for r in rows:
         m = result[r]
-        lines.append([r] + [_fmt(m.get(c)) for c in COLUMNS])
+        lines.append([r] + [format_cell(m.get(c)) for c in COLUMNS])
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     return "\n".join("  ".join(cell.rjust(w) for cell, w in zip(row, widths)) for row in lines)
 
 
-def _fmt(v) -> str:
+def format_cell(v) -> str:
+    """A metric as a table cell: 4 significant digits, '-' for none."""
     if v is None:
         return "-"
     if isinstance(v, float):
