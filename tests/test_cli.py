@@ -53,3 +53,15 @@ def test_console_script_exit_code():
 def test_usage_mistakes_are_one_line(argv):
     r = subprocess.run([sys.executable, "-m", "treegen.cli", *argv], capture_output=True, text=True)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "error:" in r.stderr
+
+
+def test_evaluate_refuses_a_tree_of_other_inputs(tmp_path, capsys):
+    d = json.loads(open(TREE).read())
+    d["inputs"][3] = "omega"
+    for f in d["features"]:
+        for t in f["terms"]:
+            t["input"] = "omega" if t["input"] == "theta_dot" else t["input"]
+    p = tmp_path / "t.json"
+    p.write_text(json.dumps(d))
+    code, err = _run(capsys, "evaluate", str(p), "--episodes", "1")
+    assert code == 2 and "field 'inputs'" in err

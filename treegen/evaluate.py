@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from treegen import plant
+from treegen.errors import TreegenError
 from treegen.rollouts import Trajectories, noisy_oracle, rollout
 
 DEADBAND = 0.15  # N: forces below this are "off", so their sign flips are not chatter
@@ -93,6 +94,9 @@ def evaluate_tree_file(tree_path, teacher_dir=None, episodes: int = 50, seed: in
     from treegen.teacher import SHIPPED_TEACHER, Teacher
 
     t = tree_mod.load(tree_path)
+    if tuple(t.inputs) != plant.OBS_NAMES:
+        raise TreegenError(f"{tree_path}: field 'inputs': {list(t.inputs)} are not the pendulum's observation "
+                           f"{list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
     teacher = Teacher(teacher_dir or SHIPPED_TEACHER)
     heldout = heldout_states(teacher)
     tree_m, _ = evaluate_policy(t.predict, teacher, episodes, seed=seed, heldout=heldout)
