@@ -65,3 +65,9 @@ def test_evaluate_refuses_a_tree_of_other_inputs(tmp_path, capsys):
     p.write_text(json.dumps(d))
     code, err = _run(capsys, "evaluate", str(p), "--episodes", "1")
     assert code == 2 and "field 'inputs'" in err
+
+
+def test_suggest_kd(capsys):
+    assert main(["teacher", "suggest-kd"]) == 0
+    kd = float(capsys.readouterr().out.splitlines()[-1].split("=")[-1].split()[0])
+    assert 0.05 < kd < 0.5

@@ -41,6 +41,11 @@ def _add_teacher(sub) -> None:
     t.add_argument("--learning-starts", type=int, default=25_000)
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_run_teacher_train)
+    k = tsub.add_parser("suggest-kd", help="the pole_urgency gain Kd from the teacher's own linear fit")
+    k.add_argument("--teacher", type=Path, default=None)
+    k.add_argument("--sigma", type=float, default=0.5, help="noise of the rollouts the fit is made on")
+    k.add_argument("--seed", type=int, default=0)
+    k.set_defaults(func=_run_teacher_suggest_kd)
 
 
 def _run_teacher_train(a) -> int:
@@ -51,6 +56,20 @@ def _run_teacher_train(a) -> int:
     print(f"teacher saved to {a.out}: steps {meta['steps']}, solved {meta['solved']}, "
           f"eval returns mean {sum(meta['eval_returns']) / max(1, len(meta['eval_returns'])):.1f}")
     return 0 if meta["solved"] else 1
+
+
+def _run_teacher_suggest_kd(a) -> int:
+    from treegen.features import linear_fit, suggest_kd
+    from treegen.rollouts import noisy_oracle
+    from treegen.teacher import SHIPPED_TEACHER, Teacher
+
+    teacher = Teacher(a.teacher or SHIPPED_TEACHER)
+    states, labels, _ = noisy_oracle(teacher.act, 40, 500, a.sigma, seed=a.seed)
+    w, b = linear_fit(states, labels)
+    print("teacher ~ " + " + ".join(f"{c:.4g}*{n}" for c, n in zip(w, ("x", "theta", "x_dot", "theta_dot")))
+          + f" + {b:.4g}  (least squares on {len(states)} noisy-oracle states, sigma {a.sigma})")
+    print(f"suggested Kd = w_theta_dot / w_theta = {suggest_kd(states, labels):.4g} s")
+    return 0
 
 
 # --- distill / evaluate / sweep / pipeline ------------------------------------------------------
