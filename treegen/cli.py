@@ -59,16 +59,14 @@ def _run_teacher_train(a) -> int:
 
 
 def _run_teacher_suggest_kd(a) -> int:
-    from treegen.features import linear_fit, suggest_kd
-    from treegen.rollouts import noisy_oracle
+    from treegen.features import teacher_linear_fit
+    from treegen.plant import OBS_NAMES
     from treegen.teacher import SHIPPED_TEACHER, Teacher
 
-    teacher = Teacher(a.teacher or SHIPPED_TEACHER)
-    states, labels, _ = noisy_oracle(teacher.act, 40, 500, a.sigma, seed=a.seed)
-    w, b = linear_fit(states, labels)
-    print("teacher ~ " + " + ".join(f"{c:.4g}*{n}" for c, n in zip(w, ("x", "theta", "x_dot", "theta_dot")))
-          + f" + {b:.4g}  (least squares on {len(states)} noisy-oracle states, sigma {a.sigma})")
-    print(f"suggested Kd = w_theta_dot / w_theta = {suggest_kd(states, labels):.4g} s")
+    w, b, kd, n = teacher_linear_fit(Teacher(a.teacher or SHIPPED_TEACHER), sigma=a.sigma, seed=a.seed)
+    print("teacher ~ " + " + ".join(f"{c:.4g}*{name}" for c, name in zip(w, OBS_NAMES))
+          + f" + {b:.4g}  (least squares on {n} noisy-oracle states, sigma {a.sigma})")
+    print(f"suggested Kd = w_theta_dot / w_theta = {kd:.4g} s")
     return 0
 
 

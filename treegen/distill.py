@@ -85,7 +85,7 @@ def _fit(cfg: DistillConfig, feats, states, labels, weights):
     return tree_from_sklearn(model, feats)
 
 
-def distill(cfg: DistillConfig, teacher, progress: bool = False):
+def distill(cfg: DistillConfig, teacher):
     """Fit the tree; returns (Tree without provenance, info dict of what happened)."""
     from treegen.evaluate import closed_loop_metrics
     from treegen.rollouts import noisy_oracle, rollout

@@ -29,8 +29,20 @@ def linear_fit(states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, flo
 
 def suggest_kd(states: np.ndarray, actions: np.ndarray) -> float:
     """Kd as the ratio of the teacher's linear-fit weights on theta_dot and theta."""
-    w, _ = linear_fit(states, actions)
+    return kd_from_weights(linear_fit(states, actions)[0])
+
+
+def kd_from_weights(w: np.ndarray) -> float:
     return float(w[plant.OBS_NAMES.index("theta_dot")] / w[plant.OBS_NAMES.index("theta")])
+
+
+def teacher_linear_fit(teacher, sigma: float = 0.5, seed: int = 0, episodes: int = 40, steps: int = 500):
+    """The teacher's least-squares law on its noisy-oracle states: (w, b, suggested Kd, samples)."""
+    from treegen.rollouts import noisy_oracle
+
+    states, labels, _ = noisy_oracle(teacher.act, episodes, steps, sigma, seed=seed)
+    w, b = linear_fit(states, labels)
+    return w, b, kd_from_weights(w), len(states)
 
 
 def teacher_projection(states: np.ndarray, actions: np.ndarray) -> Feature:
