@@ -18,7 +18,8 @@ from test_report_support import SAMPLE_TREE, VERIFY_REPORT, make_traces, sample_
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.report import MANIFEST, build_report, dashboard, pages, plots, views
-from treegen.report.traces import check_traces, closed_loop_metrics, sign_switches_per_s
+from treegen.metrics import closed_loop
+from treegen.report.traces import check_traces, sign_switches_per_s
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -286,7 +287,7 @@ def test_closed_loop_metrics_on_a_hand_made_episode():
     obs[1, 2, 1] = 0.3  # episode 2 fails on its second step
     obs[1, 3] = np.nan
     act = np.array([[1.0, -1.0, 1.0], [1.0, 1.0, np.nan]])
-    m = closed_loop_metrics(obs, act, 0.04)
+    m = closed_loop(obs, act, dt=0.04)
     assert m["success_rate"] == 0.5
     assert m["mean_return"] == (3 + 1) / 2
     assert m["max_abs_theta"] == 0.3

@@ -9,59 +9,12 @@ import numpy as np
 
 from treegen import plant
 from treegen.errors import TreegenError
+from treegen.metrics import (DEADBAND, STEADY_AFTER_S, closed_loop, closed_loop_metrics, fidelity,  # noqa: F401
+                             sign_switches, sign_switches_per_s)
 from treegen.rollouts import Trajectories, noisy_oracle, rollout
 
-DEADBAND = 0.15  # N: forces below this are "off", so their sign flips are not chatter
-STEADY_AFTER_S = 2.0
 HELDOUT_SEED = 900_000
 EVAL_SEED = 1000
-
-
-def sign_switches(actions: np.ndarray, deadband: float = 0.0) -> int:
-    """Sign changes along one action sequence; actions with |u| <= deadband (and exact zeros) carry no sign."""
-    u = np.asarray(actions, dtype=np.float64)
-    u = u[~np.isnan(u)]
-    s = np.sign(u) * (np.abs(u) > deadband)
-    s = s[s != 0]
-    return int(np.count_nonzero(s[1:] != s[:-1]))
-
-
-def sign_switches_per_s(actions: np.ndarray, dt: float = plant.CONTROL_PERIOD, deadband: float = 0.0) -> float:
-    """Sign switches per second of simulated time for one episode."""
-    n = int(np.count_nonzero(~np.isnan(np.asarray(actions, dtype=np.float64))))
-    return sign_switches(actions, deadband) / (n * dt) if n else 0.0
-
-
-def fidelity(pred: np.ndarray, target: np.ndarray) -> dict:
-    """Action MSE and R^2 of pred against the teacher's target."""
-    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
-    mse = float(np.mean((pred - target) ** 2))
-    ss_tot = float(np.sum((target - target.mean()) ** 2))
-    r2 = 1.0 - float(np.sum((pred - target) ** 2)) / ss_tot if ss_tot > 0 else float("nan")
-    return {"mse": mse, "r2": r2}
-
-
-def closed_loop_metrics(traj: Trajectories, steps: int) -> dict:
-    """Success, return, excursions and chattering of a set of episodes."""
-    theta, x = traj.obs[..., 1], traj.obs[..., 0]
-    steady = int(round(STEADY_AFTER_S / plant.CONTROL_PERIOD))
-    success = traj.lengths >= steps
-    per_ep_raw = [sign_switches_per_s(a) for a in traj.act]
-    per_ep_db = [sign_switches_per_s(a, deadband=DEADBAND) for a in traj.act]
-    return {
-        "episodes": int(len(traj.lengths)),
-        "steps": int(steps),
-        "success_rate": float(np.mean(success)),
-        "mean_return": float(np.mean(traj.rewards)),
-        "mean_length": float(np.mean(traj.lengths)),
-        "max_abs_theta": float(np.nanmax(np.abs(theta))),
-        "max_abs_theta_steady": float(np.nanmax(np.abs(theta[:, steady:]))) if theta.shape[1] > steady and
-        not np.all(np.isnan(theta[:, steady:])) else None,
-        "max_abs_x": float(np.nanmax(np.abs(x))),
-        "sign_switches_per_s": float(np.mean(per_ep_raw)),
-        "sign_switches_per_s_deadband": float(np.mean(per_ep_db)),
-        "deadband": DEADBAND,
-    }
 
 
 def heldout_states(teacher, n_episodes: int = 20, steps: int = 300, sigma: float = 0.5, seed: int = HELDOUT_SEED):

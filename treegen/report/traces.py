@@ -8,8 +8,7 @@ import numpy as np
 
 from treegen import plant
 from treegen.errors import TreegenError
-
-STEADY_AFTER_S = 2.0  # s: the transient after a reset that the steady-state plots leave out
+from treegen.metrics import STEADY_AFTER_S, closed_loop, fidelity, sign_switches_per_s  # noqa: F401 (views)
 
 # key -> (shape as a pattern of named dimensions, may be empty)
 TRACE_KEYS = {
@@ -67,50 +66,17 @@ def valid_steps(act_row: np.ndarray) -> int:
     return int(nan[0]) if len(nan) else len(act_row)
 
 
-def sign_switches_per_s(act_row: np.ndarray, dt: float) -> float:
-    """Sign changes of one episode's force per second of simulated time; exact zeros carry no sign."""
-    u = act_row[: valid_steps(act_row)]
-    s = np.sign(u)
-    s = s[s != 0]
-    return float(np.count_nonzero(s[1:] != s[:-1]) / (len(u) * dt)) if len(u) else 0.0
-
-
 def steady_slice(steps: int, dt: float) -> slice:
     """The observation indices past the reset transient (at most half of an episode is left out)."""
     return slice(min(int(round(STEADY_AFTER_S / dt)), steps // 2), None)
 
 
-def closed_loop_metrics(obs: np.ndarray, act: np.ndarray, dt: float) -> dict:
-    """Success, return, excursions and chattering of E episodes, read from their arrays alone."""
-    steps = act.shape[1]
-    lengths = np.array([valid_steps(row) for row in act])
-    failed = np.array([bool(plant.failed(o[1 : n + 1]).any()) for o, n in zip(obs, lengths)])
-    # a step earns reward 1 unless it ends in failure (gymnasium InvertedPendulum-v5)
-    returns = lengths - failed
-    return {
-        "episodes": int(len(act)),
-        "steps": int(steps),
-        "success_rate": float(np.mean((lengths >= steps) & ~failed)),
-        "mean_return": float(np.mean(returns)),
-        "max_abs_theta": float(np.nanmax(np.abs(obs[..., 1]))),
-        "max_abs_x": float(np.nanmax(np.abs(obs[..., 0]))),
-        "sign_switches_per_s": float(np.mean([sign_switches_per_s(row, dt) for row in act])),
-    }
-
-
-def fidelity_metrics(pred: np.ndarray, target: np.ndarray) -> dict:
-    """Action MSE and R^2 of the tree against the teacher on the held-out states."""
-    mse = float(np.mean((pred - target) ** 2))
-    ss_tot = float(np.sum((target - target.mean()) ** 2))
-    return {"mse": mse, "r2": 1.0 - float(np.sum((pred - target) ** 2)) / ss_tot if ss_tot > 0 else None}
-
-
 def metrics_from_traces(tree, traces: dict) -> dict:
     """The teacher-against-tree table when the caller passes none: every number is read from the traces."""
     dt = float(traces["dt"])
-    teacher = closed_loop_metrics(traces["teacher_obs"], traces["teacher_act"], dt)
+    teacher = closed_loop(traces["teacher_obs"], traces["teacher_act"], dt=dt)
     teacher.update({"mse": None, "r2": None, "depth": None, "leaves": None})
-    tree_m = closed_loop_metrics(traces["tree_obs"], traces["tree_act"], dt)
-    tree_m.update(fidelity_metrics(traces["fidelity_tree"], traces["fidelity_teacher"]))
+    tree_m = closed_loop(traces["tree_obs"], traces["tree_act"], dt=dt)
+    tree_m.update(fidelity(traces["fidelity_tree"], traces["fidelity_teacher"]))
     tree_m.update({"depth": tree.depth, "leaves": len(tree.leaves)})
     return {"teacher": teacher, "tree": tree_m}

@@ -1,0 +1,120 @@
+"""The one JSON policy for every document treegen writes and reads back.
+
+Writing: sorted keys, indent 1, ASCII, a final newline; numpy scalars and arrays become plain numbers and lists;
+a non-finite float (NaN, +-inf) becomes null, never a bare NaN. Where the non-finite value itself is the data (a
+counterexample's input), its producer writes it as exact text ("nan", "inf", "-inf" or a C99 hex float such as
+"0x1.8p+1", see verification/rounding.hex_float) before it gets here.
+Every document carries "format" ("treegen.NAME") and "version"; FORMATS lists them, `check_format` reads them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+from treegen.errors import TreegenError
+
+MAX_READ_BYTES = 64 << 20
+
+# format -> the version this treegen writes; readers accept these versions
+FORMATS = {
+    "treegen.tree": 1,  # tree.py owns the tree file's schema
+    "treegen.metrics": 1,  # distill's metrics.json, evaluate --report
+    "treegen.verify-report": 1,  # verify --report
+    "treegen.cosim-report": 1,  # cosim --report
+    "treegen.sweep": 1,  # sweep.json
+    "treegen.report": 1,  # a report folder's report.json manifest
+    "treegen.output": 1,  # the marker of a folder treegen wrote (outputs.MARKER)
+}
+
+
+def plain(v):
+    """v as plain JSON values: dict keys as strings, numpy unwrapped, tuples as lists, non-finite floats as None."""
+    if isinstance(v, dict):
+        return {str(k): plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [plain(x) for x in v]
+    if hasattr(v, "tolist") and not isinstance(v, (str, bytes)):  # numpy arrays and scalars, without importing numpy
+        return plain(v.tolist())
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def dumps(obj) -> bytes:
+    """The one byte form of a treegen JSON document (deterministic: same object, same bytes)."""
+    return (json.dumps(plain(obj), indent=1, sort_keys=True, allow_nan=False, ensure_ascii=True) + "\n").encode()
+
+
+def document(fmt: str, body: dict) -> dict:
+    """body with its "format" and "version" first-class (the version this treegen writes)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown treegen document format {fmt!r}")
+    return {**body, "format": fmt, "version": FORMATS[fmt]}
+
+
+def read_regular_file(path: Path | str, what: str = "file", limit: int = MAX_READ_BYTES) -> bytes:
+    """The bytes of a regular file, read with a real cap (a FIFO, a device or /dev/zero is refused, not read)."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise TreegenError(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise TreegenError(f"{path}: is a folder, not a {what}") from None
+    except OSError as e:
+        raise TreegenError(f"{path}: cannot read ({e.strerror or e})") from None
+    try:
+        import stat
+
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise TreegenError(f"{path}: is a folder, not a {what}")
+        if not stat.S_ISREG(st.st_mode):
+            raise TreegenError(f"{path}: is not a regular file (a device, FIFO or socket); give a {what}")
+        chunks, total = [], 0
+        while True:
+            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > limit:
+                raise TreegenError(f"{path}: larger than the {limit}-byte limit for a {what}")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def load(path: Path | str, fmt: str | None = None, what: str = "JSON file", legacy=None) -> dict:
+    """A treegen JSON object from path; with fmt, one of that format (or accepted by legacy(obj)), else an error."""
+    raw = read_regular_file(path, what)
+    try:
+        obj = json.loads(raw, parse_constant=_no_constants)
+    except (ValueError, RecursionError) as e:
+        raise TreegenError(f"{path}: not a valid {what} ({e})") from None
+    if not isinstance(obj, dict):
+        raise TreegenError(f"{path}: not a {what} (expected a JSON object)")
+    if fmt is not None:
+        check_format(obj, fmt, f"{path}", what, legacy)
+    return obj
+
+
+def check_format(obj: dict, fmt: str, source: str, what: str, legacy=None) -> None:
+    """Refuse a document of another format (a tree file given as a verify report) or of an unknown version."""
+    got = obj.get("format")
+    if got is None and legacy is not None and legacy(obj):
+        return
+    if got != fmt:
+        kind = f"a {got!r} document" if isinstance(got, str) else "not a treegen document"
+        raise TreegenError(f"{source}: is {kind}, not a {what} (format {fmt!r})")
+    if obj.get("version") != FORMATS[fmt]:
+        raise TreegenError(f"{source}: {what} version {obj.get('version')!r}; this treegen reads {FORMATS[fmt]}")
+
+
+def _no_constants(name):
+    raise ValueError(f"{name} is not valid JSON")
