@@ -277,8 +277,11 @@ kind = "sign"
 claim = "force >= 0"
 box = { x = [-0.1, 0.1], theta = [0.0, 0.2], x_dot = [-0.1, 0.1], theta_dot = [-2.0, 2.0] }
 """)
-    args = types.SimpleNamespace(tree=SAMPLE, spec=[spec], report=None, smt2=None, generated=None)
-    run_mod.run_verify(args, teacher=pd_teacher, teacher_source="pd law")
+    from treegen.stages import VerifyConfig, verify
+
+    for line in verify(VerifyConfig(tree=SAMPLE, specs=[spec]), teacher_act=pd_teacher,
+                       teacher_source="pd law").summary_lines():
+        print(line)
     out = capsys.readouterr().out
     assert "teacher: consistent" in out  # pushes-right
     assert "teacher: teacher also violates it" in out  # wrong-way: expected refuted, and the teacher agrees

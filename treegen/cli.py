@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
+import signal
 import sys
 from pathlib import Path
 
@@ -26,8 +29,68 @@ def positive_int(text: str) -> int:
 positive_int.__name__ = "positive integer"
 
 
+def seed_int(text: str) -> int:
+    """An argparse type: a seed, a whole number in [0, 2^32)."""
+    value = int(text)
+    if not 0 <= value < 2**32:
+        raise ValueError(text)
+    return value
+
+
+seed_int.__name__ = "seed (a whole number in [0, 2^32))"
+
+
+def workers_int(text: str) -> int:
+    """An argparse type: a worker count >= 1, or -1 for all cores."""
+    value = int(text)
+    if value < 1 and value != -1:
+        raise ValueError(text)
+    return value
+
+
+workers_int.__name__ = "worker count (>= 1, or -1 for all cores)"
+
+
+def nonnegative_float(text: str) -> float:
+    """An argparse type: a finite number >= 0."""
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(text)
+    return value
+
+
+nonnegative_float.__name__ = "finite number >= 0"
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a finite number."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
+    return value
+
+
+finite_float.__name__ = "finite number"
+
+
+def _float_list(text: str, option: str) -> tuple[float, ...]:
+    """A comma-separated list of numbers given to an option."""
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise TreegenError(f"{option} {text!r}: expected comma-separated numbers") from None
+
+
 def _print_json(obj) -> None:
     print(json.dumps(obj, indent=1, sort_keys=True))
+
+
+def _progress(message: str) -> None:
+    """A progress line on stderr, so stdout stays the command's result."""
+    print(message, file=sys.stderr, flush=True)
+
+
+TEACHER_HELP = "teacher folder holding teacher.json (default: the shipped teacher)"
 
 
 # --- teacher ----------------------------------------------------------------------------------
@@ -36,115 +99,162 @@ def _add_teacher(sub) -> None:
     tsub = p.add_subparsers(dest="teacher_cmd", required=True)
     t = tsub.add_parser("train", help="train TD3 on InvertedPendulum-v5 until it returns 1000")
     t.add_argument("--out", type=Path, required=True, help="folder for actor.pt, critic.pt, teacher.json")
-    t.add_argument("--seed", type=int, default=1)
-    t.add_argument("--total-timesteps", type=int, default=200_000)
-    t.add_argument("--learning-starts", type=int, default=25_000)
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--seed", type=seed_int, default=1, help="seed of the networks, the replay and the environment")
+    t.add_argument("--total-timesteps", type=positive_int, default=200_000, help="most environment steps to train")
+    t.add_argument("--learning-starts", type=int, default=25_000, help="random-action steps before learning")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     t.set_defaults(func=_run_teacher_train)
     k = tsub.add_parser("suggest-kd", help="the pole_urgency gain Kd from the teacher's own linear fit")
-    k.add_argument("--teacher", type=Path, default=None)
-    k.add_argument("--sigma", type=float, default=0.5, help="noise of the rollouts the fit is made on")
-    k.add_argument("--seed", type=int, default=0)
+    k.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
+    k.add_argument("--sigma", type=nonnegative_float, default=0.5,
+                   help="std of the noise on the executed force command of the rollouts the fit is made on")
+    k.add_argument("--seed", type=seed_int, default=0, help="seed of those rollouts")
     k.set_defaults(func=_run_teacher_suggest_kd)
 
 
 def _run_teacher_train(a) -> int:
-    from treegen.teacher import TD3Config, train
+    from treegen.stages import TeacherTrainConfig, train_teacher
 
-    cfg = TD3Config(seed=a.seed, total_timesteps=a.total_timesteps, learning_starts=a.learning_starts)
-    meta = train(cfg, a.out, progress=not a.no_progress)
-    print(f"teacher saved to {a.out}: steps {meta['steps']}, solved {meta['solved']}, "
-          f"eval returns mean {sum(meta['eval_returns']) / max(1, len(meta['eval_returns'])):.1f}")
-    return 0 if meta["solved"] else 1
+    r = train_teacher(TeacherTrainConfig(out=a.out, seed=a.seed, total_timesteps=a.total_timesteps,
+                                         learning_starts=a.learning_starts, progress=not a.no_progress))
+    returns = r.meta.get("eval_returns", [])
+    print(f"teacher saved to {r.out}: steps {r.meta.get('steps')}, solved {r.solved}, "
+          f"eval returns mean {sum(returns) / max(1, len(returns)):.1f}")
+    return 0 if r.solved else 1
 
 
 def _run_teacher_suggest_kd(a) -> int:
-    from treegen.features import teacher_linear_fit
     from treegen.plant import OBS_NAMES
-    from treegen.teacher import SHIPPED_TEACHER, Teacher
+    from treegen.stages import SuggestKdConfig, suggest_kd
 
-    w, b, kd, n = teacher_linear_fit(Teacher(a.teacher or SHIPPED_TEACHER), sigma=a.sigma, seed=a.seed)
-    print("teacher ~ " + " + ".join(f"{c:.4g}*{name}" for c, name in zip(w, OBS_NAMES))
-          + f" + {b:.4g}  (least squares on {n} noisy-oracle states, sigma {a.sigma})")
-    print(f"suggested Kd = w_theta_dot / w_theta = {kd:.4g} s")
+    r = suggest_kd(SuggestKdConfig(teacher=a.teacher, sigma=a.sigma, seed=a.seed))
+    print("teacher ~ " + " + ".join(f"{c:.4g}*{name}" for c, name in zip(r.weights, OBS_NAMES))
+          + f" + {r.bias:.4g}  (least squares on {r.samples} noisy-oracle states, sigma {r.sigma})")
+    print(f"suggested Kd = w_theta_dot / w_theta = {r.kd:.4g} s")
     return 0
 
 
 # --- distill / evaluate / sweep / pipeline ------------------------------------------------------
+DISTILL_HELP = {
+    "seed": "data seed: rollouts, resampling and the tree's tie-breaking",
+    "features": "feature set the tree splits on",
+    "kd": "the pole_urgency gain Kd in theta + Kd*theta_dot, s",
+    "max_depth": "deepest tree allowed",
+    "min_samples_leaf": "fewest samples in a leaf",
+    "rollout_episodes": "noisy oracle rollouts (and DAgger rollouts per round)",
+    "rollout_steps": "steps per rollout",
+    "sigma": "std of the Gaussian noise on the executed force command u",
+    "init_noise": "half-width of the uniform initial-state box",
+    "emphasis_seconds": "the first seconds of each episode, which weigh more",
+    "emphasis_weight": "how much more they weigh (> 0)",
+    "dagger_iters": "most DAgger rounds (0: off)",
+    "viper": "VIPER's Q-weighted resampling",
+    "q_grid": "forces on which the critic's Q range is measured (VIPER)",
+    "validation_episodes": "closed-loop episodes that pick the best DAgger iterate",
+}
+
+
 def _add_distill(sub) -> None:
+    import dataclasses
+
     from treegen.distill import DistillConfig, add_config_arguments
 
     p = sub.add_parser("distill", help="distil the teacher into a decision tree: writes tree.json and metrics.json")
-    p.add_argument("--teacher", type=Path, default=None, help="teacher folder (default: the shipped teacher)")
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
+    p.add_argument("--out", type=Path, required=True, help="folder for tree.json and metrics.json (one set)")
     p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop evaluation episodes")
     add_config_arguments(p, DistillConfig())
+    fields = {f.name for f in dataclasses.fields(DistillConfig)}
+    for action in p._actions:
+        if action.dest in fields:
+            if action.dest == "seed":
+                action.type = seed_int
+            default = f" (default {action.default})" if action.default is not None else ""
+            action.help = DISTILL_HELP.get(action.dest, f"DistillConfig.{action.dest}") + default
     p.set_defaults(func=_run_distill)
 
 
 def _run_distill(a) -> int:
-    from treegen.distill import config_from_args, distill_to_dir
+    import dataclasses
 
-    metrics = distill_to_dir(config_from_args(a), a.teacher, a.out, episodes=a.episodes)
-    _print_json(metrics["tree"])
+    from treegen.distill import DistillConfig
+    from treegen.stages import DistillJob, distill
+
+    cfg = DistillConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(DistillConfig)})
+    _progress(f"distill: {cfg.rollout_episodes} noisy oracle rollouts, up to {cfg.dagger_iters} DAgger rounds, "
+              f"then {a.episodes} evaluation episodes per policy")
+    r = distill(DistillJob(out=a.out, config=cfg, teacher=a.teacher, episodes=a.episodes))
+    _print_json(r.metrics["tree"])
+    _progress(f"distill: wrote {r.tree_path} and {r.metrics_path}")
     return 0
 
 
 def _add_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="closed-loop metrics of a tree file (and the teacher beside it)")
-    p.add_argument("tree", type=Path)
-    p.add_argument("--teacher", type=Path, default=None)
-    p.add_argument("--episodes", type=positive_int, default=50)
-    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("tree", type=Path, help="the tree file")
+    p.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
+    p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop episodes per policy")
+    p.add_argument("--seed", type=seed_int, default=1000, help="episode i resets with seed SEED + i")
     p.add_argument("--report", type=Path, default=None, help="write the metrics as JSON here")
     p.set_defaults(func=_run_evaluate)
 
 
 def _run_evaluate(a) -> int:
-    from treegen.evaluate import evaluate_tree_file, format_table
+    from treegen.evaluate import format_table
+    from treegen.stages import EvaluateConfig, evaluate
 
-    result = evaluate_tree_file(a.tree, a.teacher, episodes=a.episodes, seed=a.seed, report=a.report)
-    print(format_table(result))
+    r = evaluate(EvaluateConfig(tree=a.tree, teacher=a.teacher, episodes=a.episodes, seed=a.seed, report=a.report))
+    print(format_table(r.metrics))
     return 0
 
 
 def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="the ablation table: feature sets, noise, DAgger, depth, over data seeds")
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--seeds", type=positive_int, default=5)
-    p.add_argument("--episodes", type=positive_int, default=50)
-    p.add_argument("--jobs", type=int, default=-1, help="joblib workers (-1: all cores)")
-    p.add_argument("--grid", choices=("ablation", "default-seeds"), default="ablation")
-    p.add_argument("--teacher", type=Path, default=None)
+    p.add_argument("--out", type=Path, required=True, help="folder for sweep.json and sweep.md (one set)")
+    p.add_argument("--seeds", type=positive_int, default=5, help="data seeds per setting")
+    p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop episodes per cell")
+    p.add_argument("--jobs", type=workers_int, default=-1, help="joblib workers (-1: all cores)")
+    p.add_argument("--grid", choices=("ablation", "default-seeds"), default="ablation", help="which settings")
+    p.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
     p.set_defaults(func=_run_sweep)
 
 
 def _run_sweep(a) -> int:
-    from treegen.sweep import run_sweep
+    from treegen.stages import SweepConfig, sweep
 
-    table = run_sweep(a.out, grid=a.grid, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, teacher_dir=a.teacher)
-    print(table)
+    _progress(f"sweep: grid {a.grid}, {a.seeds} data seeds, {a.episodes} episodes per cell")
+    r = sweep(SweepConfig(out=a.out, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, grid=a.grid, teacher=a.teacher))
+    print(r.table)
+    _progress(f"sweep: wrote {r.out / 'sweep.json'} and {r.out / 'sweep.md'}")
     return 0
 
 
 def _add_pipeline(sub) -> None:
     p = sub.add_parser("pipeline", help="every stage on defaults into one folder")
-    p.add_argument("--out", type=Path, default=Path("out"))
-    p.add_argument("--teacher", type=Path, default=None)
-    p.add_argument("--episodes", type=positive_int, default=50)
+    p.add_argument("--out", type=Path, default=Path("out"), help="the output folder, swapped in whole at the end")
+    p.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
+    p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop episodes for evaluate and cosim")
     p.set_defaults(func=_run_pipeline)
 
 
 def _run_pipeline(a) -> int:
-    from treegen.pipeline import run_pipeline
+    from treegen.pipeline import PipelineConfig, run_pipeline
 
-    return run_pipeline(a.out, teacher_dir=a.teacher, episodes=a.episodes)
+    r = run_pipeline(PipelineConfig(out=a.out, teacher=a.teacher, episodes=a.episodes), log=_progress)
+    if r.failed:
+        print(f"pipeline stopped at {r.failed}: {r.message}")
+        return 1
+    print(f"done: open {r.out / 'report' / 'index.html'}")
+    return 0
 
 
 def _add_explain(sub) -> None:
     p = sub.add_parser("explain", help="the IF-THEN path a tree takes for one state")
-    p.add_argument("tree", type=Path)
-    p.add_argument("state", help="comma-separated values in the tree's input order, e.g. 0,0.05,0,-0.1")
+    p.add_argument("tree", type=Path, help="the tree file")
+    p.add_argument("state", help="comma-separated values in the tree's input order, e.g. 0,0.05,0,-0.1 "
+                                 "(a leading minus works: -0.1,0,0,0)")
+    # "-0.1,0,0,0" is a state, not an option: widen argparse's idea of a negative number to number lists
+    p._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+|inf|nan)([eE][-+]?\d+)?(,.*)?$", re.I)
     p.set_defaults(func=_run_explain)
 
 
@@ -171,17 +281,18 @@ def _run_explain(a) -> int:
 # --- export (issue: export) --------------------------------------------------------------------
 def _add_export(sub) -> None:
     p = sub.add_parser("export", help="emit the tree as Python, C99 or an FMI 2.0 Co-Simulation FMU")
-    p.add_argument("tree", type=Path)
-    p.add_argument("--format", choices=("py", "c", "fmu"), required=True)
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("tree", type=Path, help="the tree file")
+    p.add_argument("--format", choices=("py", "c", "fmu"), required=True, help="what to emit")
+    p.add_argument("--out", type=Path, required=True,
+                   help="folder for the files (a folder treegen owns; other formats exported there are kept)")
     p.add_argument("--name", default="treegen_controller", help="module name / C prefix / FMU modelIdentifier")
     p.set_defaults(func=_run_export)
 
 
 def _run_export(a) -> int:
-    from treegen.export import export
+    from treegen.stages import ExportConfig, export
 
-    for path in export(a.tree, a.format, a.out, name=a.name):
+    for path in export(ExportConfig(tree=a.tree, format=a.format, out=a.out, name=a.name), log=_progress).paths:
         print(path)
     return 0
 
@@ -189,10 +300,11 @@ def _run_export(a) -> int:
 # --- verify (issue: verification) -------------------------------------------------------------
 def _add_verify(sub) -> None:
     p = sub.add_parser("verify", help="prove or refute the properties of a spec file with Z3")
-    p.add_argument("tree", type=Path)
+    p.add_argument("tree", type=Path, help="the tree file")
     p.add_argument("--spec", type=Path, action="append", required=True, help="a TOML spec (repeatable)")
     p.add_argument("--report", type=Path, default=None, help="write the JSON report here")
-    p.add_argument("--smt2", type=Path, default=None, help="write each query as SMT-LIB2 here")
+    p.add_argument("--smt2", type=Path, default=None,
+                   help="a folder for each query as SMT-LIB2 (new, empty, or one an earlier --smt2 wrote)")
     p.add_argument("--generated", type=Path, default=None, help="exported sources to validate and replay against")
     p.add_argument("--teacher", type=Path, default=None,
                    help="check every spec against this teacher by sampling (default: the shipped teacher, if present)")
@@ -201,18 +313,13 @@ def _add_verify(sub) -> None:
 
 
 def _run_verify(a) -> int:
-    from treegen.verification import run_verify
+    from treegen.stages import VerifyConfig, verify
 
-    teacher_dir = a.teacher
-    if teacher_dir is None and not a.no_teacher:
-        shipped = Path(__file__).resolve().parent / "data" / "teacher"
-        teacher_dir = shipped if (shipped / "actor.pt").is_file() else None
-    act = None
-    if teacher_dir is not None and not a.no_teacher:
-        from treegen.teacher import Teacher  # torch stays out of treegen.verification: the sampler gets a callable
-
-        act = Teacher(teacher_dir).act
-    return run_verify(a, teacher=act, teacher_source=str(teacher_dir) if act else "")
+    r = verify(VerifyConfig(tree=a.tree, specs=a.spec, report=a.report, smt2=a.smt2, generated=a.generated,
+                            teacher=a.teacher, check_teacher=not a.no_teacher))
+    for line in r.summary_lines():
+        print(line)
+    return 0 if r.ok else 1
 
 
 # --- cosim (issue: co-simulation) ---------------------------------------------------------------
@@ -220,18 +327,19 @@ def _add_cosim(sub) -> None:
     from treegen import plant
 
     p = sub.add_parser("cosim", help="run the exported FMU in closed loop with MuJoCo, beside the tree in Python")
-    p.add_argument("fmu", type=Path)
+    p.add_argument("fmu", type=Path, help="the .fmu file")
     p.add_argument("--tree", type=Path, default=None,
                    help="the tree file the FMU was exported from (default: the one the FMU names by sha256, found "
                         "beside it or as generated/tree.json)")
-    p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--steps", type=int, default=plant.EPISODE_STEPS)
-    p.add_argument("--seed", type=int, default=1000, help="episode i resets with seed SEED + i")
-    p.add_argument("--init-noise", type=float, default=plant.RESET_NOISE,
+    p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop episodes")
+    p.add_argument("--steps", type=positive_int, default=plant.EPISODE_STEPS, help="steps per episode")
+    p.add_argument("--seed", type=seed_int, default=1000, help="episode i resets with seed SEED + i")
+    p.add_argument("--init-noise", type=nonnegative_float, default=plant.RESET_NOISE,
                    help="half-width of the uniform initial-state box for qpos and qvel (default %(default)s)")
-    p.add_argument("--push-time", type=float, default=None, help="push the plant at this time (s) in every episode")
-    p.add_argument("--push-force", type=float, default=0.0, help="the push: N on the cart or N m on the pole")
-    p.add_argument("--push-on", choices=("cart", "pole"), default="cart")
+    p.add_argument("--push-time", type=finite_float, default=None, help="push the plant at this time (s) in every episode")
+    p.add_argument("--push-force", type=finite_float, default=0.0,
+                   help="the push: N on the cart or N m on the pole (a force, not the command u)")
+    p.add_argument("--push-on", choices=("cart", "pole"), default="cart", help="what the push acts on")
     p.add_argument("--push-duration", type=float, default=plant.CONTROL_PERIOD,
                    help="how long the push lasts, s (default one control period)")
     p.add_argument("--sensor-noise", default="0", metavar="STD[,STD,STD,STD]",
@@ -244,20 +352,29 @@ def _add_cosim(sub) -> None:
 
 
 def _run_cosim(a) -> int:
-    from treegen.cosim import run_cosim
+    from treegen import cosim as cosim_mod
+    from treegen.stages import CosimConfig, cosim
 
-    return run_cosim(a)
+    scenario = cosim_mod.Scenario(episodes=a.episodes, steps=a.steps, seed=a.seed, init_noise=a.init_noise,
+                                  push_time=a.push_time, push_force=a.push_force, push_on=a.push_on,
+                                  push_duration=a.push_duration,
+                                  sensor_noise=_float_list(a.sensor_noise, "--sensor-noise"))
+    r = cosim(CosimConfig(fmu=a.fmu, tree=a.tree, scenario=scenario, teacher=a.teacher, teacher_dir=a.teacher_dir,
+                          report=a.report, progress=not a.no_progress))
+    print(cosim_mod.format_table(r.result))
+    return 0 if r.ok else 1
 
 
 # --- report (issue: report) -------------------------------------------------------------------
 def _add_report(sub) -> None:
     p = sub.add_parser("report", help="plots, the rule listing and the live decision-path dashboard")
-    p.add_argument("tree", type=Path)
-    p.add_argument("--out", type=Path, required=True, help="report folder (replaced only if it holds a report)")
-    p.add_argument("--teacher", type=Path, default=None, help="teacher folder (default: the shipped teacher)")
-    p.add_argument("--episodes", type=int, default=5, help="closed-loop episodes per policy")
-    p.add_argument("--steps", type=int, default=1000, help="steps per episode")
-    p.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
+    p.add_argument("tree", type=Path, help="the tree file")
+    p.add_argument("--out", type=Path, required=True,
+                   help="report folder (new, empty, or an earlier report; a folder with your files is refused)")
+    p.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
+    p.add_argument("--episodes", type=positive_int, default=5, help="closed-loop episodes per policy")
+    p.add_argument("--steps", type=positive_int, default=1000, help="steps per episode")
+    p.add_argument("--seed", type=seed_int, default=1000, help="seed of the first episode")
     p.add_argument("--verify-report", type=Path, default=None, help="a treegen verify --report JSON file to show")
     p.add_argument("--metrics", type=Path, default=None,
                    help="a treegen evaluate --report JSON file for the metrics table (default: from the rollouts)")
@@ -265,26 +382,20 @@ def _add_report(sub) -> None:
 
 
 def _run_report(a) -> int:
-    from treegen.report import run_report
+    from treegen.stages import ReportConfig, report
 
-    if a.episodes < 1 or a.steps < 1:
-        raise TreegenError(f"--episodes and --steps must be at least 1, got {a.episodes} and {a.steps}")
-
-    def collect(tree):  # the teacher needs torch, so it lives here and in evaluate, never in the report
-        from treegen.evaluate import collect_traces
-        from treegen.teacher import SHIPPED_TEACHER, Teacher
-
-        return collect_traces(tree, Teacher(a.teacher or SHIPPED_TEACHER), episodes=a.episodes, steps=a.steps,
-                              seed=a.seed)
-
-    return run_report(a, collect)
+    r = report(ReportConfig(tree=a.tree, out=a.out, teacher=a.teacher, episodes=a.episodes, steps=a.steps,
+                            seed=a.seed, verify_report=a.verify_report, metrics=a.metrics), progress=_progress)
+    print(r.index)
+    return 0
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse with usage mistakes as one line (the usage is one `--help` away)."""
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        # one prefix for every mistake, usage or not: `treegen: error: ...`
+        self.exit(2, f"treegen: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -299,9 +410,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):
+    raise SystemExit(128 + signum)  # unwinds like Ctrl-C: temp outputs are removed, compilers are stopped
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
     try:
         return int(args.func(args) or 0)
     except (TreegenError, TreeFileError) as e:
@@ -310,6 +430,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("treegen: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

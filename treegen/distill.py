@@ -138,11 +138,12 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
     """Distil, evaluate beside the teacher, write out_dir/tree.json and out_dir/metrics.json."""
     import torch
 
-    from treegen import tree as tree_mod
-    from treegen.evaluate import evaluate_policy, heldout_states, tree_summary, write_json
+    from treegen import jsonio, outputs
+    from treegen.evaluate import evaluate_policy, heldout_states, tree_summary
     from treegen.teacher import SHIPPED_TEACHER, Teacher
 
     torch.set_num_threads(1)
+    outputs.check_folder(out_dir)  # before the long work
     teacher_dir = Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER
     teacher = Teacher(teacher_dir)
     tree, info = distill(cfg, teacher)
@@ -159,7 +160,8 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
         "metrics": tree_m,
     }
     metrics = {"tree": tree_m, "teacher": teacher_m}
-    out_dir = Path(out_dir)
-    tree_mod.save(tree, out_dir / "tree.json")
-    write_json(out_dir / "metrics.json", {**metrics, **tree_m, "tree_sha256": tree.sha256})
+    doc = jsonio.document("treegen.metrics", {**metrics, **tree_m, "tree_sha256": tree.sha256})
+    # tree.json and metrics.json are one set: swapped in together, never one new beside one old
+    outputs.write_folder(out_dir, {"tree.json": tree.to_bytes(), "metrics.json": jsonio.dumps(doc)},
+                         "treegen distill", keep_other_outputs=True)
     return metrics

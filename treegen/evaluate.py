@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 
 from treegen import plant
@@ -41,26 +38,16 @@ def tree_summary(tree) -> dict:
             "action_levels": len({nd.value for nd in tree.leaves}), "nodes": len(tree.nodes)}
 
 
-def evaluate_tree_file(tree_path, teacher_dir=None, episodes: int = 50, seed: int = EVAL_SEED, report=None) -> dict:
-    """Tree and teacher side by side on the same seeds; optionally written as JSON."""
-    from treegen import tree as tree_mod
-    from treegen.teacher import SHIPPED_TEACHER, Teacher
-
-    t = tree_mod.load(tree_path)
-    if tuple(t.inputs) != plant.OBS_NAMES:
-        raise TreegenError(f"{tree_path}: field 'inputs': {list(t.inputs)} are not the pendulum's observation "
-                           f"{list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
-    teacher = Teacher(teacher_dir or SHIPPED_TEACHER)
+def evaluate_tree(tree, teacher, episodes: int = 50, seed: int = EVAL_SEED, source: str = "") -> dict:
+    """Tree and teacher side by side on the same seeds, plus the tree's fidelity (stages.evaluate writes it)."""
+    if tuple(tree.inputs) != plant.OBS_NAMES:
+        raise TreegenError(f"{source or 'tree'}: field 'inputs': {list(tree.inputs)} are not the pendulum's "
+                           f"observation {list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
     heldout = heldout_states(teacher)
-    tree_m, _ = evaluate_policy(t.predict, teacher, episodes, seed=seed, heldout=heldout)
-    tree_m.update(tree_summary(t))
+    tree_m, _ = evaluate_policy(tree.predict, teacher, episodes, seed=seed, heldout=heldout)
+    tree_m.update(tree_summary(tree))
     teacher_m, _ = evaluate_policy(teacher.act, teacher, episodes, seed=seed)
-    result = {"tree": tree_m, "teacher": teacher_m, "tree_file": str(tree_path), "tree_sha256": t.sha256}
-    if report:
-        from treegen.tree import atomic_write, canonical_json
-
-        atomic_write(Path(report), canonical_json(result))
-    return result
+    return {"tree": tree_m, "teacher": teacher_m, "tree_file": source, "tree_sha256": tree.sha256}
 
 
 COLUMNS = ("success_rate", "mean_return", "max_abs_theta", "max_abs_theta_steady", "max_abs_x", "sign_switches_per_s",
@@ -101,9 +88,3 @@ def collect_traces(tree, teacher, episodes: int = 5, steps: int = plant.EPISODE_
         "curve_return": np.array([float(c["eval_mean_return"]) for c in curve]),
         "dt": np.array(plant.CONTROL_PERIOD),
     }
-
-
-def write_json(path: Path, obj) -> None:
-    from treegen.tree import atomic_write
-
-    atomic_write(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())

@@ -1,41 +1,86 @@
-"""Every stage on defaults into one folder: distil, evaluate, export, verify, co-simulate, report."""
+"""Every stage on defaults into one folder: distil, export, verify, co-simulate, report.
+
+The stages are called as library functions (treegen.stages) with results passed in memory. The whole folder is one
+output set: built in a hidden sibling and swapped in at the end, so `--out` holds the previous run or this one.
+"""
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from treegen.resources import repo_file
+from treegen import outputs, resources, stages
+
+EXPORT_DIR = "export"
+CONTROLLER_NAME = "treegen_controller"
 
 
-def run_pipeline(out: Path, teacher_dir=None, episodes: int = 50) -> int:
-    """Run the stages through the CLI itself, so the pipeline is exactly what a user would type."""
-    from treegen.cli import main
+@dataclass
+class PipelineConfig:
+    out: Path = Path("out")
+    teacher: Path | None = None  # None: the shipped teacher
+    episodes: int = 50  # closed-loop episodes for distill's evaluation and cosim
 
-    out = Path(out)
-    tree = out / "tree.json"
-    export_dir = out / "export"
-    teacher = ["--teacher", str(teacher_dir)] if teacher_dir else []
-    spec = repo_file("verify/default.toml")
-    stages = [
-        ("distill", ["distill", "--out", str(out), "--episodes", str(episodes), *teacher]),
-        ("export py", ["export", str(tree), "--format", "py", "--out", str(export_dir)]),
-        ("export c", ["export", str(tree), "--format", "c", "--out", str(export_dir)]),
-        ("export fmu", ["export", str(tree), "--format", "fmu", "--out", str(export_dir)]),
-        ("verify", ["verify", str(tree), "--spec", str(spec), "--report", str(out / "verify.json"),
-                    "--generated", str(export_dir), *teacher]),
-        ("cosim", ["cosim", str(export_dir / "treegen_controller.fmu"), "--tree", str(tree), "--episodes",
-                   str(episodes), "--report", str(out / "cosim.json")]),
-        ("report", ["report", str(tree), "--out", str(out / "report"), "--verify-report", str(out / "verify.json"),
-                    "--metrics", str(out / "metrics.json"), *teacher]),
-    ]
-    for name, argv in stages:
-        print(f"== {name}: treegen {' '.join(argv)}", flush=True)
-        start = time.time()
-        code = main(argv)
-        print(f"== {name}: exit {code} in {time.time() - start:.1f} s", flush=True)
-        if code != 0:
-            print(f"pipeline stopped at {name}", flush=True)
-            return code
-    print(f"done: open {out / 'report' / 'index.html'}")
-    return 0
+
+@dataclass
+class PipelineResult:
+    out: Path
+    timings: list = field(default_factory=list)  # stages.StageTiming per stage run
+    failed: str | None = None  # the stage that came out wrong (a check, not a user mistake), else None
+    message: str = ""
+
+
+def run_pipeline(cfg: PipelineConfig, log=print) -> PipelineResult:
+    """Run every stage into cfg.out; a stage whose check fails (verify, cosim) stops it with result.failed set.
+
+    What ran is swapped in even then (it is one consistent run); a user mistake or an interrupt leaves --out as it was.
+    """
+    stages.check_count(cfg.episodes, "--episodes")
+    out = outputs.check_folder(cfg.out)
+    teacher = resources.teacher_dir(cfg.teacher)
+    spec = resources.spec_file("default.toml")
+    result = PipelineResult(out)
+
+    def timed(name, fn):
+        log(f"== {name}")
+        start = time.perf_counter()
+        value = fn()
+        seconds = time.perf_counter() - start
+        result.timings.append(stages.StageTiming(name, round(seconds, 3)))
+        log(f"== {name}: {seconds:.1f} s")
+        return value
+
+    def build(work: Path) -> None:
+        exported = work / EXPORT_DIR
+        d = timed("distill", lambda: stages.distill(stages.DistillJob(out=work, teacher=teacher,
+                                                                      episodes=cfg.episodes)))
+        files = {}
+        for fmt in ("py", "c", "fmu"):
+            r = timed(f"export {fmt}", lambda fmt=fmt: stages.export(stages.ExportConfig(
+                tree=d.tree_path, format=fmt, out=exported, name=CONTROLLER_NAME), log=log))
+            files[fmt] = r.paths
+        fmu = next(p for p in files["fmu"] if p.suffix == ".fmu")
+        v = timed("verify", lambda: stages.verify(stages.VerifyConfig(
+            tree=d.tree_path, specs=[spec], report=work / "verify.json", generated=exported, teacher=teacher),
+            log=log))
+        if not v.ok:  # what ran is still swapped in, so verify.json can be read
+            result.failed, result.message = "verify", "; ".join(v.summary_lines())
+            return
+        c = timed("cosim", lambda: stages.cosim(stages.CosimConfig(
+            fmu=fmu, tree=d.tree_path, scenario=_scenario(cfg.episodes), report=work / "cosim.json")))
+        if not c.ok:
+            result.failed, result.message = "cosim", "the FMU and the tree in Python gave different forces"
+            return
+        timed("report", lambda: stages.report(stages.ReportConfig(
+            tree=d.tree_path, out=work / "report", teacher=teacher, verify_report=work / "verify.json",
+            metrics=d.metrics_path), progress=log))
+
+    outputs.write_folder(out, build, "treegen pipeline")
+    return result
+
+
+def _scenario(episodes: int):
+    from treegen.cosim import Scenario
+
+    return Scenario(episodes=episodes)

@@ -1,18 +1,50 @@
-"""Where the templates and the shipped teacher live, in a source checkout and in an installed wheel alike."""
+"""Where the package's data lives (templates, specs, the shipped teacher), in a checkout and an installed wheel alike.
+
+In a checkout, templates/ and verify/ sit beside the package; in a wheel they are the packages treegen.templates
+and treegen.specs (pyproject.toml maps them). Nothing here looks in the working folder.
+"""
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
+
+from treegen.errors import TreegenError
+
+PACKAGE = Path(__file__).resolve().parent
+SHIPPED_TEACHER = PACKAGE / "data" / "teacher"
+TEACHER_META = "teacher.json"
+TEACHER_META_MAX_BYTES = 4 << 20
+TEACHER_WEIGHTS_MAX_BYTES = 512 << 20
+MAX_HIDDEN = 4096  # units per layer: 4096^2 float32 is 64 MiB, far above any pendulum policy
+
+
+def _data_dir(checkout_name: str, package: str) -> Path:
+    checkout = PACKAGE.parent / checkout_name
+    if checkout.is_dir() and (PACKAGE.parent / "pyproject.toml").is_file():
+        return checkout
+    from importlib.resources import files
+
+    return Path(str(files(package)))
 
 
 def templates_dir() -> Path:
     """The templates/ folder: beside the package in a checkout, or treegen/templates in a wheel."""
-    checkout = Path(__file__).resolve().parent.parent / "templates"
-    if checkout.is_dir():
-        return checkout
-    from importlib.resources import files
+    return _data_dir("templates", "treegen.templates")
 
-    return Path(str(files("treegen.templates")))
+
+def specs_dir() -> Path:
+    """The property specs: verify/ in a checkout, treegen/specs in a wheel."""
+    return _data_dir("verify", "treegen.specs")
+
+
+def spec_file(name: str = "default.toml") -> Path:
+    """One shipped spec file by name; a TreegenError if this installation lacks it."""
+    path = specs_dir() / name
+    if not path.is_file():
+        raise TreegenError(f"the shipped spec {name!r} is missing from {path.parent} (a broken installation)")
+    return path
 
 
 def jinja_env():
@@ -30,6 +62,50 @@ def jinja_env():
 
 
 def repo_file(relative: str) -> Path:
-    """A file of the source checkout (verify/ specs, generated/), or relative to the working folder."""
-    checkout = Path(__file__).resolve().parent.parent / relative
-    return checkout if checkout.exists() else Path(relative)
+    """A file of the source checkout (generated/, docs/); a TreegenError outside a checkout, never the cwd."""
+    path = PACKAGE.parent / relative
+    if not ((PACKAGE.parent / "pyproject.toml").is_file() and path.exists()):
+        raise TreegenError(f"{relative}: only in a treegen source checkout, and this installation is not one")
+    return path
+
+
+def teacher_dir(path: Path | str | None) -> Path:
+    """A teacher folder checked before any weights load: a folder holding a sane teacher.json (default: shipped)."""
+    from treegen.jsonio import read_regular_file
+
+    folder = Path(path) if path is not None else SHIPPED_TEACHER
+    what = f"--teacher {folder}"
+    if not folder.exists():
+        raise TreegenError(f"{what}: no such folder")
+    if not folder.is_dir():
+        raise TreegenError(f"{what}: is a file; give the folder that holds {TEACHER_META}")
+    meta_path = folder / TEACHER_META
+    if not meta_path.exists():
+        raise TreegenError(f"{what}: no teacher here ({TEACHER_META} missing)")
+    raw = read_regular_file(meta_path, "teacher metadata file", TEACHER_META_MAX_BYTES)
+    try:
+        meta = json.loads(raw)
+    except ValueError as e:
+        raise TreegenError(f"{meta_path}: not JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise TreegenError(f"{meta_path}: expected a JSON object")
+    kind = meta.get("kind", "td3")
+    if kind == "td3":
+        hidden = (meta.get("config") or {}).get("hidden") if isinstance(meta.get("config"), dict) else None
+        if isinstance(hidden, bool) or not isinstance(hidden, int) or not 1 <= hidden <= MAX_HIDDEN:
+            raise TreegenError(f"{meta_path}: field 'config.hidden': expected a whole number in [1, {MAX_HIDDEN}], "
+                               f"got {hidden!r}")
+        for name in ("actor.pt", "critic.pt"):
+            w = folder / name
+            if w.exists() and not w.is_file():
+                raise TreegenError(f"{w}: is not a regular file")
+            if w.is_file() and w.stat().st_size > TEACHER_WEIGHTS_MAX_BYTES:
+                raise TreegenError(f"{w}: {w.stat().st_size} bytes is larger than the "
+                                   f"{TEACHER_WEIGHTS_MAX_BYTES}-byte limit for teacher weights")
+    for key in ("action",):
+        act = meta.get(key)
+        if isinstance(act, dict):
+            lo, hi = act.get("low"), act.get("high")
+            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (lo, hi)) or not lo < hi:
+                raise TreegenError(f"{meta_path}: field 'action': expected finite low < high, got {act!r}")
+    return folder

@@ -62,20 +62,21 @@ def run_sweep(out_dir: Path, grid: str = "ablation", seeds: int = 5, episodes: i
     """Run the grid, write sweep.json and sweep.md into out_dir, return the markdown table."""
     from joblib import Parallel, delayed
 
-    from treegen.evaluate import write_json
-    from treegen.tree import atomic_write
+    from treegen import jsonio, outputs
 
+    outputs.check_folder(out_dir)  # before the long work
     rows = [("teacher (TD3)", {"policy": "teacher"})] + (ABLATION if grid == "ablation" else ABLATION[:1])
     cells = [(name, ov, s) for name, ov in rows for s in (range(1) if ov.get("policy") else range(seeds))]
     results = Parallel(n_jobs=jobs, verbose=0)(delayed(run_cell)(ov, s, episodes, teacher_dir) for _, ov, s in cells)
     table: dict = {}
     for (name, ov, s), r in zip(cells, results):
         table.setdefault(name, {"name": name, "overrides": ov, "cells": []})["cells"].append(r)
-    out_dir = Path(out_dir)
-    write_json(out_dir / "sweep.json", {"grid": grid, "seeds": seeds, "episodes": episodes,
-                                        "defaults": dataclasses.asdict(DistillConfig()), "rows": list(table.values())})
+    doc = jsonio.document("treegen.sweep", {"grid": grid, "seeds": seeds, "episodes": episodes,
+                                            "defaults": dataclasses.asdict(DistillConfig()),
+                                            "rows": list(table.values())})
     md = format_markdown(list(table.values()), grid, episodes)
-    atomic_write(out_dir / "sweep.md", md.encode())
+    outputs.write_folder(out_dir, {"sweep.json": jsonio.dumps(doc), "sweep.md": md.encode()}, "treegen sweep",
+                         keep_other_outputs=True)
     return md
 
 

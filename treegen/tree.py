@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 import os
+import stat
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -238,16 +239,34 @@ def load(path: Path | str) -> Tree:
     """Read and validate a tree file; any problem is a TreeFileError naming the file and field."""
     path = Path(path)
     try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise TreeFileError(f"{path}: {size} bytes is larger than the {MAX_FILE_BYTES}-byte limit")
-        raw = path.read_bytes()
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below as not a regular file
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
         raise TreeFileError(f"{path}: no such tree file") from None
     except IsADirectoryError:
         raise TreeFileError(f"{path}: is a directory, not a tree file") from None
     except OSError as e:
         raise TreeFileError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise TreeFileError(f"{path}: is a directory, not a tree file")
+        if not stat.S_ISREG(st.st_mode):
+            raise TreeFileError(f"{path}: is not a regular file (a device, FIFO or socket), so not a tree file")
+        chunks, total = [], 0
+        while True:  # the cap is on what is read, not on what stat says (a file may grow while it is read)
+            chunk = os.read(fd, min(1 << 20, MAX_FILE_BYTES + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > MAX_FILE_BYTES:
+                raise TreeFileError(f"{path}: larger than the {MAX_FILE_BYTES}-byte limit")
+        raw = b"".join(chunks)
+    except OSError as e:
+        raise TreeFileError(f"{path}: cannot read ({e.strerror})") from None
+    finally:
+        os.close(fd)
     return loads(raw, source=str(path))
 
 
@@ -294,6 +313,15 @@ class _Reader:
             self.fail(f"{where}.{key}" if where else key, "missing")
         return self.check(obj[key], kind, f"{where}.{key}" if where else key)
 
+    def name(self, obj, key, where):
+        """A name field: a non-empty string without control or line-break characters (it lands in code and text)."""
+        v = self.get(obj, key, str, where) if key is not None else self.check(obj, str, where)
+        bad = [ch for ch in v if ord(ch) < 32 or 0x7F <= ord(ch) < 0xA0 or ch in "\u2028\u2029\u0085"]
+        if not v or bad:
+            self.fail(f"{where}.{key}" if key and where else (key or where),
+                      f"{v!r}: a name must be non-empty, without control or line-break characters")
+        return v
+
     def check(self, v, kind, where):
         if kind is float:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -331,7 +359,7 @@ def from_dict(obj, source: str = "<tree>") -> Tree:
     if not inputs:
         r.fail("inputs", "must name at least one input")
     for i, name in enumerate(inputs):
-        r.check(name, str, f"inputs[{i}]")
+        r.name(name, None, f"inputs[{i}]")
     if len(set(inputs)) != len(inputs):
         r.fail("inputs", "names must be distinct")
     index = {name: i for i, name in enumerate(inputs)}
@@ -339,7 +367,7 @@ def from_dict(obj, source: str = "<tree>") -> Tree:
     features = []
     for k, f in enumerate(r.get(obj, "features", list, "")):
         w = f"features[{k}]"
-        name = r.get(f, "name", str, w)
+        name = r.name(f, "name", w)
         bias = r.get(f, "bias", float, w)
         terms = []
         for j, t in enumerate(r.get(f, "terms", list, w)):
@@ -356,7 +384,7 @@ def from_dict(obj, source: str = "<tree>") -> Tree:
         r.fail("features", "names must be distinct")
 
     action = r.get(obj, "action", dict, "")
-    a_name = r.get(action, "name", str, "action")
+    a_name = r.name(action, "name", "action")
     low, high = r.get(action, "low", float, "action"), r.get(action, "high", float, "action")
     if not low < high:
         r.fail("action", f"low {low} must be below high {high}")

@@ -1,13 +1,14 @@
 """Export a tree file as Python, C99 or an FMI 2.0 Co-Simulation FMU; the exporters read only the tree file.
 
 `export(tree_path, fmt, out_dir, name)` writes  py: <name>.py   c: <name>.c, <name>.h   fmu: <name>.fmu
-Everything is rendered (and the FMU compiled) before anything is written; each file is written atomically.
+Everything is rendered (and the FMU compiled) before anything is written; the set is swapped in whole (outputs.py).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from treegen import outputs
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 
@@ -32,12 +33,9 @@ def render(tree: tree_mod.Tree, fmt: str, name: str = DEFAULT_NAME, source: str 
 def export(tree_path, fmt: str, out_dir, name: str = DEFAULT_NAME) -> list[Path]:
     """Export the tree file at tree_path into out_dir; returns the paths written."""
     tree_path, out_dir = Path(tree_path), Path(out_dir)
-    files = render(tree_mod.load(tree_path), fmt, name, source=str(tree_path))
-    if out_dir.exists() and not out_dir.is_dir():
-        raise TreegenError(f"{out_dir}: exists and is not a folder")
-    written = []
-    for file_name, data in files.items():
-        path = out_dir / file_name
-        tree_mod.atomic_write(path, data)
-        written.append(path)
-    return written
+    tree = tree_mod.load(tree_path)
+    outputs.check_folder(out_dir)  # before rendering (and compiling): a bad --out is found first
+    files = render(tree, fmt, name, source=str(tree_path))
+    # the format's files are one set (.c with .h); other formats an earlier export wrote there are kept
+    outputs.write_folder(out_dir, files, f"treegen export --format {fmt}", keep_other_outputs=True)
+    return [out_dir / file_name for file_name in files]

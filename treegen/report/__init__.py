@@ -5,15 +5,11 @@ It reads the tree file and a traces dict of numpy arrays; it never imports sciki
 
 from __future__ import annotations
 
-import json
-import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from treegen import jsonio, outputs
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.report import dashboard, pages, plots, views
@@ -22,7 +18,7 @@ from treegen.report.traces import check_traces, metrics_from_traces, tree_states
 REPORT_FORMAT = "treegen.report"
 MANIFEST = "report.json"
 
-__all__ = ["build_report", "run_report", "MANIFEST"]
+__all__ = ["build_report", "check_report_inputs", "MANIFEST"]
 
 
 def build_report(tree, traces: dict, out_dir, verify_report=None, metrics: dict | None = None,
@@ -43,19 +39,12 @@ def build_report(tree, traces: dict, out_dir, verify_report=None, metrics: dict 
                     "Metrics computed from the report's own traces: "
                     f"{traces['tree_act'].shape[0]} closed-loop episodes of up to {traces['tree_act'].shape[1]} steps "
                     f"per policy, same seeds; fidelity on {len(traces['fidelity_tree'])} held-out states.")
-    metrics = _jsonable(metrics if metrics is not None else metrics_from_traces(tree, traces))
+    metrics = jsonio.plain(metrics if metrics is not None else metrics_from_traces(tree, traces))
 
-    out_dir = Path(out_dir)
-    _check_replaceable(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
-        os.chmod(work, 0o755)  # mkdtemp makes 0700; a report is meant to be shared
-        _write(tree, traces, work, verify_report, metrics, metrics_note, source)
-        _replace_dir(work, out_dir)
-    except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
-        raise
+    out_dir = outputs.check_folder(out_dir)
+    # the whole folder is the set: built beside, swapped in; an earlier report goes, a user's file is refused
+    outputs.write_folder(out_dir, lambda work: _write(tree, traces, work, verify_report, metrics, metrics_note,
+                                                      source), "treegen report")
     return out_dir / "index.html"
 
 
@@ -82,11 +71,11 @@ def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, sourc
         metrics=pages.metrics_table(metrics), metrics_note=metrics_note,
         verify=pages.verify_view(verify_report, tree.sha256))
     (work / "index.html").write_text(index, encoding="utf-8")
-    files = sorted(p.name for p in work.iterdir()) + [MANIFEST]
+    files = sorted(p.name for p in work.iterdir() if p.name != outputs.MARKER) + [MANIFEST]
     manifest = {"format": REPORT_FORMAT, "version": 1, "tree": {"source": source, "sha256": tree.sha256},
                 "figures": {name: [p.name for p in paths] for name, paths in figures.items()},
                 "files": sorted(files), "metrics": metrics, "verification": verify_report is not None}
-    (work / MANIFEST).write_bytes(tree_mod.canonical_json(_jsonable(manifest)))
+    (work / MANIFEST).write_bytes(jsonio.dumps(manifest))
 
 
 def _check_traces_match(tree, traces: dict) -> None:
@@ -100,57 +89,6 @@ def _check_traces_match(tree, traces: dict) -> None:
                            "the traces were not made with this tree")
 
 
-def _jsonable(v):
-    """Plain JSON values: numpy scalars and arrays unwrapped, NaN and infinities as null."""
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def _check_replaceable(out_dir: Path) -> None:
-    if not out_dir.exists():
-        return
-    if not out_dir.is_dir():
-        raise TreegenError(f"{out_dir}: exists and is not a folder")
-    if any(out_dir.iterdir()) and not _is_report(out_dir):
-        raise TreegenError(f"{out_dir}: exists and is not a treegen report folder; choose another --out")
-
-
-def _is_report(folder: Path) -> bool:
-    try:
-        return json.loads((folder / MANIFEST).read_text()).get("format") == REPORT_FORMAT
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
-def _replace_dir(new: Path, out_dir: Path) -> None:
-    """Put the finished folder in place; an earlier report is moved aside first and removed after."""
-    old = None
-    if out_dir.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old.", dir=out_dir.parent))
-        os.replace(out_dir, old / out_dir.name)
-    os.replace(new, out_dir)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def run_report(args, collect=None) -> int:
-    """The `treegen report` command: args from cli.py; collect(tree) gives the traces (the CLI owns the teacher)."""
-    source = str(args.tree)
-    tree = tree_mod.load(args.tree)
-    verify_report = pages.load_verify_report(args.verify_report) if args.verify_report else None
-    metrics = None
-    if getattr(args, "metrics", None):
-        metrics = pages.load_metrics(args.metrics, tree.sha256)
-    if collect is None:
-        raise TreegenError("the report needs traces: no way to collect them was given")
-    _check_replaceable(Path(args.out))  # before the rollouts, which take a while
-    index = build_report(tree, collect(tree), args.out, verify_report=verify_report, metrics=metrics, source=source)
-    print(index)
-    return 0
+def check_report_inputs(tree) -> None:
+    """What the report needs of a tree, checked before the rollouts: inputs that are the plant's observations."""
+    tree_states(tree, np.zeros((1, len(tree.inputs))))

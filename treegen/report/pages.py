@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+from treegen import jsonio
 from treegen.errors import TreegenError
 from treegen.resources import jinja_env
 
@@ -102,30 +103,21 @@ def _cell(v):
     return v if isinstance(v, str) else compact_json(v)
 
 
-def load_json_object(path: Path | str, what: str) -> dict:
-    """A JSON object from a file the user named; a mistake is a one-line TreegenError."""
-    path = Path(path)
-    try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TreegenError(f"{path}: no such {what}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise TreegenError(f"{path}: cannot read the {what} ({e})") from None
-    except json.JSONDecodeError as e:
-        raise TreegenError(f"{path}: {what} is not JSON ({e.msg} at line {e.lineno})") from None
-    if not isinstance(obj, dict):
-        raise TreegenError(f"{path}: {what} must be a JSON object")
-    return obj
-
-
 def load_verify_report(path: Path | str) -> dict:
-    """A `treegen verify --report` JSON file."""
-    return load_json_object(path, "verification report")
+    """A `treegen verify --report` JSON file (one written before reports carried a format is taken by its shape)."""
+    def legacy(obj):
+        return str(obj.get("tool", "")).startswith("treegen") and isinstance(obj.get("properties"), list)
+
+    return jsonio.load(path, "treegen.verify-report", "verification report (treegen verify --report)", legacy)
 
 
 def load_metrics(path: Path | str, tree_sha256: str) -> dict:
     """A `treegen evaluate --report` JSON file: {"teacher": {...}, "tree": {...}, "tree_sha256": ...}, for this tree."""
-    obj = load_json_object(path, "metrics report")
+    def legacy(obj):
+        return isinstance(obj.get("tree"), dict)
+
+    obj = jsonio.load(path, "treegen.metrics", "metrics report (treegen evaluate --report or distill's metrics.json)",
+                      legacy)
     if not isinstance(obj.get("tree"), dict):
         raise TreegenError(f"{path}: field 'tree': expected the tree's metrics (a treegen evaluate --report file)")
     if obj.get("tree_sha256", tree_sha256) != tree_sha256:

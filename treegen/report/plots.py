@@ -50,7 +50,8 @@ CAPTIONS = {
                                  "rule listing is rules.txt."),
 }
 _RC = {"svg.hashsalt": "treegen-report", "font.size": 10, "axes.grid": True, "grid.alpha": 0.3,
-       "axes.titlesize": 11, "legend.fontsize": 9, "legend.framealpha": 0.9}
+       "axes.titlesize": 11, "legend.fontsize": 9, "legend.framealpha": 0.9,
+       "text.parse_math": False}  # names come from the tree file: "$\\x$" is text, not mathtext to parse
 _FONT = {"small": 7, "tiny": 6}
 
 

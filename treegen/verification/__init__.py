@@ -3,6 +3,6 @@
 Never imports scikit-learn or torch: the teacher, when a spec is checked against it, arrives as a callable.
 """
 
-from treegen.verification.run import run_verify, verify
+from treegen.verification.run import verify
 
-__all__ = ["run_verify", "verify"]
+__all__ = ["verify"]

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -238,35 +235,24 @@ def _lines(res: dict, tree) -> list[str]:
 
 
 def write_smt2(report: dict, directory: Path) -> None:
-    """Every query as SMT-LIB2, one file each, named in the report; the folder is built beside and renamed."""
-    directory = Path(directory)
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
-    try:
-        entries = [("split-rewrites", [report["split_rewrite_proof"]])]
-        stems = [Path(f).stem for f in report["specs"]]
-        unique = {f: (stem if stems.count(stem) == 1 else f"{stem}-{k}") for k, (f, stem) in
-                  enumerate(zip(report["specs"], stems))}
-        entries += [(f"{unique[p['spec_file']]}.{p['name']}", p.get("queries", []))
-                    for p in report["properties"] if "spec_file" in p]
-        for stem, queries in entries:
-            for k, qr in enumerate(queries):
-                if "smt2" not in qr:
-                    continue
-                name = f"{_safe(stem)}.{k}.smt2"
-                (tmp / name).write_text(qr["smt2"])
-                qr["smt2_file"] = name
-        os.chmod(tmp, 0o755)
-        if directory.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{directory.name}.old.", dir=directory.parent))
-            os.replace(directory, old / directory.name)
-            os.replace(tmp, directory)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, directory)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    """Every query as SMT-LIB2, one file each, named in the report; the folder is swapped in whole (outputs.py)."""
+    from treegen import outputs
+
+    files = {}
+    entries = [("split-rewrites", [report["split_rewrite_proof"]])]
+    stems = [Path(f).stem for f in report["specs"]]
+    unique = {f: (stem if stems.count(stem) == 1 else f"{stem}-{k}") for k, (f, stem) in
+              enumerate(zip(report["specs"], stems))}
+    entries += [(f"{unique[p['spec_file']]}.{p['name']}", p.get("queries", []))
+                for p in report["properties"] if "spec_file" in p]
+    for stem, queries in entries:
+        for k, qr in enumerate(queries):
+            if "smt2" not in qr:
+                continue
+            name = f"{_safe(stem)}.{k}.smt2"
+            files[name] = qr["smt2"].encode()
+            qr["smt2_file"] = name
+    outputs.write_folder(directory, files, "treegen verify --smt2")
 
 
 def _safe(name: str) -> str:
@@ -299,23 +285,3 @@ def strip_smt2(report: dict) -> dict:
         props.append(p)
     out["properties"] = props
     return out
-
-
-def run_verify(args, teacher=None, teacher_source: str = "") -> int:
-    """The CLI entry: 0 when every property came out as expected and every counterexample replayed, else 1."""
-    report = verify(args.tree, args.spec, generated=getattr(args, "generated", None), teacher=teacher,
-                    teacher_source=teacher_source)
-    if getattr(args, "smt2", None) is not None:
-        write_smt2(report, args.smt2)
-    final = json_safe(strip_smt2(report))
-    if getattr(args, "report", None) is not None:
-        tree_mod.atomic_write(args.report, tree_mod.canonical_json(final))
-    s = final["summary"]
-    if s["bad_specs"]:
-        print(f"warning: the teacher itself violates {', '.join(s['bad_specs'])}: fix these specs")
-    if final["ok"]:
-        print(f"verify: {s['properties']} properties as expected in {s['seconds']:.2f} s")
-        return 0
-    what = ", ".join(s["failed"]) if s["failed"] else "the split rewrite proof"
-    print(f"verify: FAILED: {what} (of {s['properties']} properties, {s['seconds']:.2f} s)")
-    return 1

@@ -1,0 +1,403 @@
+"""The stages as typed library functions: a config dataclass in, a result dataclass out (the CLI maps flags to these).
+
+    train_teacher(TeacherTrainConfig) -> TeacherTrainResult       distill(DistillJob) -> DistillResult
+    evaluate(EvaluateConfig) -> EvaluateResult                    export(ExportConfig) -> ExportResult
+    verify(VerifyConfig) -> VerifyResult                          cosim(CosimConfig) -> CosimResult
+    report(ReportConfig) -> ReportResult                          sweep(SweepConfig) -> SweepResult
+
+Every function checks its settings and that its outputs can be written before the long work starts (a mistake is a
+TreegenError), and writes each output set through treegen.outputs. Heavy imports (torch, sklearn, z3, fmpy) happen
+inside the function that needs them, so importing this module is cheap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from treegen import jsonio, outputs, plant, resources
+from treegen.errors import TreegenError
+
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence and gymnasium take seeds in [0, 2^32)
+
+
+def check_seed(seed, what: str = "--seed", span: int = 1) -> int:
+    """A seed (and the span of seeds seed..seed+span-1 it opens) inside [0, 2^32)."""
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise TreegenError(f"{what} {seed!r}: expected a whole number")
+    if not 0 <= seed <= MAX_SEED - max(0, span - 1):
+        raise TreegenError(f"{what} {seed}: must be in [0, {MAX_SEED - max(0, span - 1)}]"
+                           + (f" (it seeds {span} episodes from there)" if span > 1 else ""))
+    return seed
+
+
+def check_count(value, what: str, low: int = 1, high: int | None = None) -> int:
+    """A whole number setting inside [low, high]."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+        bound = f"[{low}, {high}]" if high is not None else f"at least {low}"
+        raise TreegenError(f"{what} {value!r}: must be a whole number {bound}")
+    return value
+
+
+def check_finite(value, what: str, low: float | None = None, strict: bool = False) -> float:
+    """A finite number setting, optionally >= low (or > low when strict)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise TreegenError(f"{what} {value!r}: must be a finite number")
+    if low is not None and (value <= low if strict else value < low):
+        raise TreegenError(f"{what} {value!r}: must be {'>' if strict else '>='} {low}")
+    return float(value)
+
+
+def _load_teacher(path):
+    """The teacher at path (default: shipped), its folder checked first; robust's load_teacher where it exists."""
+    folder = resources.teacher_dir(path)
+    from treegen import teacher as teacher_mod
+
+    load = getattr(teacher_mod, "load_teacher", None)
+    return load(folder) if load is not None else teacher_mod.Teacher(folder)
+
+
+# --- teacher ---------------------------------------------------------------------------------------------------
+@dataclass
+class TeacherTrainConfig:
+    out: Path
+    seed: int = 1
+    total_timesteps: int = 200_000
+    learning_starts: int = 25_000
+    progress: bool = True
+
+
+@dataclass
+class TeacherTrainResult:
+    out: Path
+    meta: dict
+    solved: bool
+
+
+def train_teacher(cfg: TeacherTrainConfig) -> TeacherTrainResult:
+    """Train TD3 (treegen.teacher) into cfg.out, swapped in whole when training ends."""
+    check_seed(cfg.seed)
+    check_count(cfg.total_timesteps, "--total-timesteps")
+    check_count(cfg.learning_starts, "--learning-starts", low=0)
+    outputs.check_folder(cfg.out)
+    from treegen.teacher import TD3Config, train
+
+    td3 = TD3Config(seed=cfg.seed, total_timesteps=cfg.total_timesteps, learning_starts=cfg.learning_starts)
+    meta: dict = {}
+    outputs.write_folder(cfg.out, lambda d: meta.update(train(td3, d, progress=cfg.progress)), "treegen teacher train",
+                         keep_other_outputs=True)
+    return TeacherTrainResult(Path(cfg.out), meta, bool(meta.get("solved")))
+
+
+@dataclass
+class SuggestKdConfig:
+    teacher: Path | None = None
+    sigma: float = 0.5
+    seed: int = 0
+
+
+@dataclass
+class SuggestKdResult:
+    weights: list
+    bias: float
+    kd: float
+    samples: int
+    sigma: float
+
+
+def suggest_kd(cfg: SuggestKdConfig) -> SuggestKdResult:
+    """The pole_urgency gain Kd from the teacher's own least-squares law on noisy-oracle states."""
+    check_finite(cfg.sigma, "--sigma", low=0.0)
+    check_seed(cfg.seed)
+    teacher = _load_teacher(cfg.teacher)
+    from treegen.features import teacher_linear_fit
+
+    w, b, kd, n = teacher_linear_fit(teacher, sigma=cfg.sigma, seed=cfg.seed)
+    if not math.isfinite(kd):
+        raise TreegenError(f"the teacher's linear fit gives Kd = {kd} (its theta weight is zero); no Kd to suggest")
+    return SuggestKdResult([float(v) for v in w], float(b), float(kd), int(n), cfg.sigma)
+
+
+# --- distill ---------------------------------------------------------------------------------------------------
+@dataclass
+class DistillJob:
+    """A distillation run: the DistillConfig (every setting of the fit) plus the teacher, the output folder and the
+    number of closed-loop evaluation episodes."""
+
+    out: Path
+    config: object = None  # treegen.distill.DistillConfig; None: the defaults
+    teacher: Path | None = None
+    episodes: int = 50
+
+
+@dataclass
+class DistillResult:
+    out: Path
+    tree_path: Path
+    metrics_path: Path
+    metrics: dict  # {"tree": {...}, "teacher": {...}}
+
+
+def check_distill_config(cfg) -> None:
+    """The settings the fit itself does not check, checked before any rollout."""
+    from treegen.distill import validate_config
+
+    validate_config(cfg)
+    check_seed(cfg.seed)
+    check_finite(cfg.emphasis_seconds, "--emphasis-seconds", low=0.0)
+    check_finite(cfg.emphasis_weight, "--emphasis-weight", low=0.0, strict=True)
+
+
+def distill(job: DistillJob) -> DistillResult:
+    """Distil, evaluate beside the teacher, write out/tree.json + out/metrics.json as one set."""
+    from treegen.distill import DistillConfig, distill_to_dir
+
+    cfg = job.config if job.config is not None else DistillConfig()
+    check_distill_config(cfg)
+    check_count(job.episodes, "--episodes")
+    outputs.check_folder(job.out)
+    teacher = resources.teacher_dir(job.teacher)
+    metrics = distill_to_dir(cfg, teacher, job.out, episodes=job.episodes)
+    out = Path(job.out)
+    return DistillResult(out, out / "tree.json", out / "metrics.json", metrics)
+
+
+# --- evaluate --------------------------------------------------------------------------------------------------
+@dataclass
+class EvaluateConfig:
+    tree: Path
+    teacher: Path | None = None
+    episodes: int = 50
+    seed: int = 1000
+    report: Path | None = None  # metrics as JSON (format treegen.metrics)
+
+
+@dataclass
+class EvaluateResult:
+    metrics: dict  # {"tree": {...}, "teacher": {...}, "tree_file", "tree_sha256"}
+    report: Path | None
+
+
+def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
+    """The tree and its teacher in closed loop on the same seeds, and the tree's fidelity."""
+    from treegen import tree as tree_mod
+    from treegen.evaluate import evaluate_tree
+
+    check_count(cfg.episodes, "--episodes")
+    check_seed(cfg.seed, span=cfg.episodes)
+    if cfg.report is not None:
+        outputs.check_file(cfg.report)
+    tree = tree_mod.load(cfg.tree)  # a bad tree file is refused before the teacher loads
+    if tuple(tree.inputs) != plant.OBS_NAMES:
+        raise TreegenError(f"{cfg.tree}: field 'inputs': {list(tree.inputs)} are not the pendulum's observation "
+                           f"{list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
+    result = evaluate_tree(tree, _load_teacher(cfg.teacher), cfg.episodes, cfg.seed, source=str(cfg.tree))
+    if cfg.report is not None:
+        outputs.write_file(cfg.report, jsonio.dumps(jsonio.document("treegen.metrics", result)))
+    return EvaluateResult(result, cfg.report)
+
+
+# --- export ----------------------------------------------------------------------------------------------------
+@dataclass
+class ExportConfig:
+    tree: Path
+    format: str  # py | c | fmu
+    out: Path
+    name: str = "treegen_controller"
+
+
+@dataclass
+class ExportResult:
+    paths: list[Path]
+
+
+LARGE_TREE_NODES = 5_000  # above this many nodes the FMU's compile takes long enough to announce
+
+
+def export(cfg: ExportConfig, log=None) -> ExportResult:
+    """Render (and for an FMU compile) from the tree file alone; the format's files land in out as one set."""
+    from treegen import tree as tree_mod
+    from treegen.export import export as export_files
+
+    tree = tree_mod.load(cfg.tree)
+    outputs.check_folder(cfg.out)
+    if log and cfg.format == "fmu" and len(tree.nodes) > LARGE_TREE_NODES:
+        from treegen import toolchain
+
+        log(f"export: compiling the FMU binary for a {len(tree.nodes)}-node tree (stopped after "
+            f"{toolchain.timeout_s():g} s; TREEGEN_CC_TIMEOUT sets the limit)")
+    return ExportResult(export_files(cfg.tree, cfg.format, cfg.out, name=cfg.name))
+
+
+# --- verify ----------------------------------------------------------------------------------------------------
+@dataclass
+class VerifyConfig:
+    tree: Path
+    specs: list[Path]
+    report: Path | None = None  # the JSON report (format treegen.verify-report)
+    smt2: Path | None = None  # a folder for every query as SMT-LIB2 (a set, swapped in whole)
+    generated: Path | None = None  # exported sources to validate and replay against
+    teacher: Path | None = None  # sample every spec against this teacher (None: the shipped one)
+    check_teacher: bool = True
+
+
+@dataclass
+class VerifyResult:
+    report: dict  # the JSON-ready report (without the SMT-LIB2 texts)
+    ok: bool
+
+    def summary_lines(self) -> list[str]:
+        s = self.report["summary"]
+        lines = []
+        if s["bad_specs"]:
+            lines.append(f"warning: the teacher itself violates {', '.join(s['bad_specs'])}: fix these specs")
+        if self.ok:
+            lines.append(f"verify: {s['properties']} properties as expected in {s['seconds']:.2f} s")
+        else:
+            what = ", ".join(s["failed"]) if s["failed"] else "the split rewrite proof"
+            lines.append(f"verify: FAILED: {what} (of {s['properties']} properties, {s['seconds']:.2f} s)")
+        return lines
+
+
+def verify(cfg: VerifyConfig, log=print, teacher_act=None, teacher_source: str = "") -> VerifyResult:
+    """Prove or refute every property of every spec; teacher_act overrides the teacher folder (any batch callable)."""
+    if cfg.smt2 is not None:
+        outputs.check_folder(cfg.smt2, "--smt2")
+    if cfg.report is not None:
+        outputs.check_file(cfg.report)
+    if teacher_act is None and cfg.check_teacher:
+        folder = cfg.teacher
+        if folder is None and (resources.SHIPPED_TEACHER / "actor.pt").is_file():
+            folder = resources.SHIPPED_TEACHER
+        if folder is not None:
+            teacher_act = _load_teacher(folder).act  # torch stays out of treegen.verification: it gets a callable
+            teacher_source = str(folder)
+    from treegen.verification.run import json_safe, strip_smt2, verify as run_verify, write_smt2
+
+    report = run_verify(cfg.tree, cfg.specs, generated=cfg.generated, teacher=teacher_act,
+                        teacher_source=teacher_source, log=log)
+    if cfg.smt2 is not None:
+        write_smt2(report, cfg.smt2)
+    final = jsonio.document("treegen.verify-report", json_safe(strip_smt2(report)))
+    if cfg.report is not None:
+        outputs.write_file(cfg.report, jsonio.dumps(final))
+    return VerifyResult(final, bool(final["ok"]))
+
+
+# --- cosim -----------------------------------------------------------------------------------------------------
+@dataclass
+class CosimConfig:
+    fmu: Path
+    tree: Path | None = None  # None: the tree file the FMU names by sha256, found beside it
+    scenario: object = None  # treegen.cosim.Scenario; None: the defaults
+    teacher: bool = False  # run the teacher in the same loop for a comparison row
+    teacher_dir: Path | None = None
+    report: Path | None = None  # one row per episode as JSON (format treegen.cosim-report)
+    progress: bool = False
+
+
+@dataclass
+class CosimResult:
+    result: dict
+    ok: bool  # the FMU and the tree gave identical forces on every step
+
+
+def cosim(cfg: CosimConfig) -> CosimResult:
+    """The exported FMU in closed loop with MuJoCo beside the tree in Python (and the teacher)."""
+    from treegen import cosim as cosim_mod
+
+    scenario = cfg.scenario if cfg.scenario is not None else cosim_mod.Scenario()
+    check_seed(scenario.seed, span=scenario.episodes)
+    if cfg.report is not None:
+        outputs.check_file(cfg.report)
+    teacher_dir = resources.teacher_dir(cfg.teacher_dir) if cfg.teacher else cfg.teacher_dir
+    tree_path = cfg.tree if cfg.tree is not None else cosim_mod.find_source_tree(cfg.fmu)
+    result = cosim_mod.cosimulate(cfg.fmu, tree_path, scenario, teacher=cfg.teacher, teacher_dir=teacher_dir,
+                                  progress=cfg.progress)
+    if cfg.report is not None:
+        outputs.write_file(cfg.report, jsonio.dumps(jsonio.document("treegen.cosim-report", result)))
+    return CosimResult(result, bool(result["match"]["ok"]))
+
+
+# --- report ----------------------------------------------------------------------------------------------------
+@dataclass
+class ReportConfig:
+    tree: Path
+    out: Path
+    teacher: Path | None = None
+    episodes: int = 5
+    steps: int = 1000
+    seed: int = 1000
+    verify_report: Path | None = None
+    metrics: Path | None = None
+
+
+@dataclass
+class ReportResult:
+    index: Path
+
+
+def report(cfg: ReportConfig, progress=None) -> ReportResult:
+    """Plots, rules.txt, the dashboard and index.html into cfg.out (a folder treegen owns, swapped in whole)."""
+    from treegen import report as report_mod
+    from treegen import tree as tree_mod
+
+    check_count(cfg.episodes, "--episodes")
+    check_count(cfg.steps, "--steps", high=100_000)
+    check_seed(cfg.seed, span=cfg.episodes)
+    tree = tree_mod.load(cfg.tree)
+    verify_report = report_mod.pages.load_verify_report(cfg.verify_report) if cfg.verify_report else None
+    metrics = report_mod.pages.load_metrics(cfg.metrics, tree.sha256) if cfg.metrics else None
+    report_mod.check_report_inputs(tree)
+    outputs.check_folder(cfg.out)
+    teacher = _load_teacher(cfg.teacher)
+    from treegen.evaluate import collect_traces
+
+    if progress:
+        progress(f"report: {cfg.episodes} closed-loop episodes of {cfg.steps} steps per policy")
+    traces = collect_traces(tree, teacher, episodes=cfg.episodes, steps=cfg.steps, seed=cfg.seed)
+    if progress:
+        progress("report: drawing the figures and the dashboard")
+    index = report_mod.build_report(tree, traces, cfg.out, verify_report=verify_report, metrics=metrics,
+                                    source=str(cfg.tree))
+    return ReportResult(index)
+
+
+# --- sweep -----------------------------------------------------------------------------------------------------
+@dataclass
+class SweepConfig:
+    out: Path
+    seeds: int = 5
+    episodes: int = 50
+    jobs: int = -1  # joblib workers, -1: all cores
+    grid: str = "ablation"
+    teacher: Path | None = None
+
+
+@dataclass
+class SweepResult:
+    out: Path
+    table: str  # the markdown table (also out/sweep.md)
+
+
+def sweep(cfg: SweepConfig) -> SweepResult:
+    """The ablation grid over data seeds; out/sweep.json + out/sweep.md as one set."""
+    check_count(cfg.seeds, "--seeds")
+    check_count(cfg.episodes, "--episodes")
+    if isinstance(cfg.jobs, bool) or not isinstance(cfg.jobs, int) or cfg.jobs == 0 or cfg.jobs < -1:
+        raise TreegenError(f"--jobs {cfg.jobs!r}: must be a number of workers >= 1, or -1 for all cores")
+    outputs.check_folder(cfg.out)
+    teacher = resources.teacher_dir(cfg.teacher)
+    from treegen.sweep import run_sweep
+
+    table = run_sweep(cfg.out, grid=cfg.grid, seeds=cfg.seeds, episodes=cfg.episodes, jobs=cfg.jobs,
+                      teacher_dir=teacher)
+    return SweepResult(Path(cfg.out), table)
+
+
+@dataclass
+class StageTiming:
+    name: str
+    seconds: float
+    outputs: list[str] = field(default_factory=list)
