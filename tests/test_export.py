@@ -67,7 +67,7 @@ def _tree_with(**changes) -> tree_mod.Tree:
     return tree_mod.from_dict(d)
 
 
-@pytest.mark.parametrize("change", [{"input0": "x */ system(1); /*"}, {"input0": "x\n#include <stdio.h>"},
+@pytest.mark.parametrize("change", [{"input0": "x */ system(1); /*"},  # a newline in a name: refused at load
                                     {"feature4": "u */ evil /*"}, {"feature4": "u\"); import os; (\""},
                                     {"action": "force</ScalarVariable>"}, {"action": "x"},
                                     {"input0": "TREEGEN_CONTROLLER_N_INPUTS"}])

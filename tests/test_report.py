@@ -323,14 +323,16 @@ def test_output_folder_is_replaced_only_when_it_is_a_report(tree, tmp_path, no_f
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("keep me")
-    with pytest.raises(TreegenError, match="not a treegen report folder"):
+    with pytest.raises(TreegenError, match="notes.txt, which treegen did not write"):
         build_report(tree, small, mine)
     assert (mine / "notes.txt").read_text() == "keep me"
     out = tmp_path / "r"
     build_report(tree, small, out)
-    (out / "stale.txt").write_text("from an older report")
-    build_report(tree, small, out)
-    assert not (out / "stale.txt").exists() and (out / "index.html").exists()
+    build_report(tree, small, out)  # an earlier report is replaced
+    (out / "added.txt").write_text("a user's note beside the report")
+    with pytest.raises(TreegenError, match="added.txt, which treegen did not write"):
+        build_report(tree, small, out)  # ... but never a file the user put there
+    assert (out / "added.txt").read_text() == "a user's note beside the report" and (out / "index.html").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "r"]  # no temp folders left behind
 
 
@@ -389,6 +391,7 @@ def test_cli_report_wires_collect_traces_and_its_options(tmp_path, capsys, monke
     monkeypatch.setattr(treegen.teacher, "Teacher", lambda path: ("teacher at", path))
     verify = tmp_path / "v.json"
     verify.write_text(json.dumps(VERIFY_REPORT))
+    (tmp_path / "teacher.json").write_text(json.dumps({"config": {"hidden": 8}}))  # checked before it loads
     argv = ["report", str(SAMPLE_TREE), "--out", str(tmp_path / "r"), "--episodes", "1", "--steps", "25",
             "--seed", "7", "--teacher", str(tmp_path), "--verify-report", str(verify)]
     assert main(argv) == 0

@@ -45,8 +45,16 @@ def sample_tree():
     return tree_mod.load(SAMPLE_TREE)
 
 
-VERIFY_REPORT = {"properties": [{"name": "saturation_sign", "status": "proved", "seconds": 0.12},
-                                {"name": "bounded_output", "status": "refuted", "counterexample": {"theta": 0.1}}]}
+# the shape `treegen verify --report` writes (format treegen.verify-report), cut down to two properties
+VERIFY_REPORT = {
+    "format": "treegen.verify-report", "version": 1, "tool": "treegen 0.1.0 verify", "ok": False,
+    "properties": [{"name": "saturation_sign", "kind": "sign", "expect": "holds", "verdict": "proved",
+                    "as_expected": True, "replays": True, "seconds": 0.12},
+                   {"name": "bounded_output", "kind": "range", "expect": "holds", "verdict": "refuted",
+                    "as_expected": False, "replays": True, "seconds": 0.3,
+                    "counterexample": {"state": {"theta": {"value": 0.1, "hex": "0x1.999999999999ap-4"}}}}],
+    "summary": {"properties": 2, "failed": ["bounded_output"], "bad_specs": [], "rewrite_proved": True,
+                "seconds": 0.5}}
 
 
 @functools.lru_cache(maxsize=None)

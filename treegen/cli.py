@@ -181,11 +181,8 @@ def _run_distill(a) -> int:
     from treegen.stages import DistillJob, distill
 
     cfg = DistillConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(DistillConfig)})
-    _progress(f"distill: {cfg.rollout_episodes} noisy oracle rollouts, up to {cfg.dagger_iters} DAgger rounds, "
-              f"then {a.episodes} evaluation episodes per policy")
-    r = distill(DistillJob(out=a.out, config=cfg, teacher=a.teacher, episodes=a.episodes))
+    r = distill(DistillJob(out=a.out, config=cfg, teacher=a.teacher, episodes=a.episodes), log=_progress)
     _print_json(r.metrics["tree"])
-    _progress(f"distill: wrote {r.tree_path} and {r.metrics_path}")
     return 0
 
 
@@ -222,10 +219,9 @@ def _add_sweep(sub) -> None:
 def _run_sweep(a) -> int:
     from treegen.stages import SweepConfig, sweep
 
-    _progress(f"sweep: grid {a.grid}, {a.seeds} data seeds, {a.episodes} episodes per cell")
-    r = sweep(SweepConfig(out=a.out, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, grid=a.grid, teacher=a.teacher))
+    r = sweep(SweepConfig(out=a.out, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, grid=a.grid, teacher=a.teacher),
+              log=_progress)
     print(r.table)
-    _progress(f"sweep: wrote {r.out / 'sweep.json'} and {r.out / 'sweep.md'}")
     return 0
 
 

@@ -48,12 +48,6 @@ def add_config_arguments(parser: argparse.ArgumentParser, defaults: DistillConfi
             parser.add_argument(flag, type=type(default), default=default, help=f"default {default}")
 
 
-def config_from_args(a: argparse.Namespace) -> DistillConfig:
-    cfg = DistillConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(DistillConfig)})
-    validate_config(cfg)
-    return cfg
-
-
 def validate_config(cfg: DistillConfig) -> None:
     checks = [("max_depth", cfg.max_depth >= 1), ("rollout_episodes", cfg.rollout_episodes >= 1), ("rollout_steps", cfg.rollout_steps >= 1),
               ("sigma", cfg.sigma >= 0 and np.isfinite(cfg.sigma)), ("kd", np.isfinite(cfg.kd)),

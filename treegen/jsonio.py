@@ -95,8 +95,10 @@ def load(path: Path | str, fmt: str | None = None, what: str = "JSON file", lega
     raw = read_regular_file(path, what)
     try:
         obj = json.loads(raw, parse_constant=_no_constants)
+    except json.JSONDecodeError as e:
+        raise TreegenError(f"{path}: {what} is not JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
     except (ValueError, RecursionError) as e:
-        raise TreegenError(f"{path}: not a valid {what} ({e})") from None
+        raise TreegenError(f"{path}: {what} is not valid JSON ({e})") from None
     if not isinstance(obj, dict):
         raise TreegenError(f"{path}: not a {what} (expected a JSON object)")
     if fmt is not None:

@@ -149,8 +149,8 @@ def check_distill_config(cfg) -> None:
     check_finite(cfg.emphasis_weight, "--emphasis-weight", low=0.0, strict=True)
 
 
-def distill(job: DistillJob) -> DistillResult:
-    """Distil, evaluate beside the teacher, write out/tree.json + out/metrics.json as one set."""
+def distill(job: DistillJob, log=None) -> DistillResult:
+    """Distil, evaluate beside the teacher, write out/tree.json + out/metrics.json as one set; log gets progress."""
     from treegen.distill import DistillConfig, distill_to_dir
 
     cfg = job.config if job.config is not None else DistillConfig()
@@ -158,8 +158,13 @@ def distill(job: DistillJob) -> DistillResult:
     check_count(job.episodes, "--episodes")
     outputs.check_folder(job.out)
     teacher = resources.teacher_dir(job.teacher)
+    if log:
+        log(f"distill: {cfg.rollout_episodes} noisy oracle rollouts, up to {cfg.dagger_iters} DAgger rounds, "
+            f"then {job.episodes} evaluation episodes per policy")
     metrics = distill_to_dir(cfg, teacher, job.out, episodes=job.episodes)
     out = Path(job.out)
+    if log:
+        log(f"distill: wrote {out / 'tree.json'} and {out / 'metrics.json'}")
     return DistillResult(out, out / "tree.json", out / "metrics.json", metrics)
 
 
@@ -381,7 +386,7 @@ class SweepResult:
     table: str  # the markdown table (also out/sweep.md)
 
 
-def sweep(cfg: SweepConfig) -> SweepResult:
+def sweep(cfg: SweepConfig, log=None) -> SweepResult:
     """The ablation grid over data seeds; out/sweep.json + out/sweep.md as one set."""
     check_count(cfg.seeds, "--seeds")
     check_count(cfg.episodes, "--episodes")
@@ -391,8 +396,12 @@ def sweep(cfg: SweepConfig) -> SweepResult:
     teacher = resources.teacher_dir(cfg.teacher)
     from treegen.sweep import run_sweep
 
+    if log:
+        log(f"sweep: grid {cfg.grid}, {cfg.seeds} data seeds, {cfg.episodes} episodes per cell, jobs {cfg.jobs}")
     table = run_sweep(cfg.out, grid=cfg.grid, seeds=cfg.seeds, episodes=cfg.episodes, jobs=cfg.jobs,
                       teacher_dir=teacher)
+    if log:
+        log(f"sweep: wrote {Path(cfg.out) / 'sweep.json'} and {Path(cfg.out) / 'sweep.md'}")
     return SweepResult(Path(cfg.out), table)
 
 

@@ -71,7 +71,7 @@ def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, sourc
         metrics=pages.metrics_table(metrics), metrics_note=metrics_note,
         verify=pages.verify_view(verify_report, tree.sha256))
     (work / "index.html").write_text(index, encoding="utf-8")
-    files = sorted(p.name for p in work.iterdir() if p.name != outputs.MARKER) + [MANIFEST]
+    files = sorted({p.name for p in work.iterdir()} | {MANIFEST, outputs.MARKER})
     manifest = {"format": REPORT_FORMAT, "version": 1, "tree": {"source": source, "sha256": tree.sha256},
                 "figures": {name: [p.name for p in paths] for name, paths in figures.items()},
                 "files": sorted(files), "metrics": metrics, "verification": verify_report is not None}
