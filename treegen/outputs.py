@@ -22,6 +22,7 @@ from treegen.errors import TreegenError
 MARKER = ".treegen-output.json"
 MARKER_FORMAT = "treegen.output"
 MARKER_VERSION = 1
+DISPOSABLE = {"__pycache__"}  # caches Python makes beside an exported module: rebuilt on import, nobody's data
 TEMP_TAG = ".treegen-"  # hidden siblings: .NAME.treegen-new-PID-XXXX / .NAME.treegen-old-PID-XXXX
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -35,6 +36,7 @@ def _step(name: str) -> None:
 def check_folder(folder: Path | str, what: str = "--out") -> Path:
     """Refuse a target folder treegen may not write: a file, foreign contents, an unwritable parent. Returns it."""
     folder = Path(folder)
+    remove_stale_temps(folder)  # first, so a set a killed swap had moved aside is back in place
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
         raise TreegenError(f"{what} {folder}: exists and is not a folder")
     if folder.is_dir():
@@ -92,7 +94,7 @@ def owned_entries(folder: Path) -> set[str] | None:
 def foreign_entries(folder: Path) -> list[Path]:
     """Entries of an existing folder that treegen did not write (all of them when it carries no marker)."""
     owned = owned_entries(folder) or set()
-    return [p for p in folder.iterdir() if p.name != MARKER and p.name not in owned]
+    return [p for p in folder.iterdir() if p.name != MARKER and p.name not in owned and p.name not in DISPOSABLE]
 
 
 def is_treegen_json(path: Path) -> bool:
@@ -121,7 +123,6 @@ def write_folder(folder: Path | str, build: Callable[[Path], None] | dict[str, b
     carried into the new folder (hard links), so e.g. `export --format c` keeps the .py an earlier export wrote.
     """
     folder = check_folder(folder)
-    remove_stale_temps(folder)
     new = Path(tempfile.mkdtemp(prefix=f".{folder.name}{TEMP_TAG}new-{os.getpid()}-", dir=folder.parent))
     try:
         (new / MARKER).write_bytes(_marker_bytes([], command))  # an unfinished set is still marked as treegen's
@@ -194,16 +195,27 @@ def _swap_in(new: Path, folder: Path) -> None:
         os.rename(new, folder)
         return
     if _exchange(new, folder):  # now `new` holds the old set
-        _step("exchanged")
-        shutil.rmtree(new)
+        try:
+            _step("exchanged")
+        finally:
+            shutil.rmtree(new, ignore_errors=True)
         return
     old = Path(tempfile.mkdtemp(prefix=f".{folder.name}{TEMP_TAG}old-{os.getpid()}-", dir=folder.parent))
-    _step("rename old")
-    os.rename(folder, old / folder.name)
-    _step("rename new")
-    os.rename(new, folder)
-    _step("renamed")
-    shutil.rmtree(old)
+    moved = False
+    try:
+        _step("rename old")
+        os.rename(folder, old / folder.name)
+        moved = True
+        _step("rename new")
+        os.rename(new, folder)
+        moved = False  # the new set is in place: from here on a failure keeps it
+        _step("renamed")
+    except BaseException:
+        if moved:  # put the old set back where it was
+            os.rename(old / folder.name, folder)
+        raise
+    finally:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -226,7 +238,10 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def remove_stale_temps(target: Path) -> None:
-    """Remove hidden temp siblings of target that a killed treegen left (their process is gone)."""
+    """Remove hidden temp siblings of target that a killed treegen left (their process is gone).
+
+    A killed two-rename swap can leave the old set moved aside and no folder at target: it is moved back first.
+    """
     parent = target.parent
     if not parent.is_dir():
         return
@@ -239,6 +254,9 @@ def remove_stale_temps(target: Path) -> None:
             continue
         if _alive(int(parts[1])) and int(parts[1]) != os.getpid():
             continue  # another treegen is writing right now
+        moved_aside = p / target.name
+        if parts[0] == "old" and not os.path.lexists(target) and moved_aside.is_dir():
+            os.rename(moved_aside, target)
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p, ignore_errors=True)
         else:

@@ -1,0 +1,201 @@
+"""The one output writer: sets swapped in whole, only treegen's own files replaced, no trace left by a failure."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from treegen import outputs
+from treegen.errors import TreegenError
+
+ROOT = Path(__file__).resolve().parents[1]
+OLD = {"a.c": b"old c\n", "a.h": b"old h\n"}
+NEW = {"a.c": b"new c\n", "a.h": b"new h\n"}
+FOLDER_STEPS = ["built", "exchange", "exchanged"]
+FALLBACK_STEPS = ["built", "rename old", "rename new", "renamed"]
+
+
+def contents(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.name != outputs.MARKER}
+
+
+def visible(parent: Path) -> list[str]:
+    return sorted(p.name for p in parent.iterdir() if not p.name.startswith("."))
+
+
+def hidden(parent: Path) -> list[str]:
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith("."))
+
+
+def test_a_new_folder_carries_a_marker_naming_what_treegen_wrote(tmp_path):
+    out = outputs.write_folder(tmp_path / "out", NEW, "test")
+    assert contents(out) == NEW
+    marker = json.loads((out / outputs.MARKER).read_text())
+    assert marker["format"] == "treegen.output" and marker["entries"] == ["a.c", "a.h"]
+    assert hidden(tmp_path) == [] and (out.stat().st_mode & 0o777) == 0o755
+
+
+def test_an_earlier_set_is_replaced_and_other_outputs_kept_when_asked(tmp_path):
+    out = tmp_path / "out"
+    outputs.write_folder(out, {"m.py": b"py\n"}, "py")
+    outputs.write_folder(out, OLD, "c", keep_other_outputs=True)
+    outputs.write_folder(out, NEW, "c", keep_other_outputs=True)
+    assert contents(out) == {**NEW, "m.py": b"py\n"}
+    outputs.write_folder(out, NEW, "report")  # without keep: the folder is the set
+    assert contents(out) == NEW and hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize("setup,message", [
+    (lambda p: p.write_text("my thesis"), "not a folder"),
+    (lambda p: (p.mkdir(), (p / "main.c").write_text("int main;")), "main.c, which treegen did not write"),
+])
+def test_a_users_path_is_refused_and_left_alone(tmp_path, setup, message):
+    target = tmp_path / "victim"
+    setup(target)
+    before = {str(p): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    with pytest.raises(TreegenError, match=message):
+        outputs.write_folder(target, NEW, "test")
+    assert {str(p): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    assert hidden(tmp_path) == []
+
+
+def test_a_file_the_user_added_to_a_treegen_folder_is_refused(tmp_path):
+    out = outputs.write_folder(tmp_path / "out", OLD, "test")
+    (out / "NOTES.md").write_text("mine")
+    with pytest.raises(TreegenError, match="NOTES.md"):
+        outputs.write_folder(out, NEW, "test")
+    assert contents(out) == {**OLD, "NOTES.md": b"mine"}
+
+
+def test_the_working_folder_itself_is_refused(tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "src.c").write_text("x")
+    monkeypatch.chdir(work)
+    with pytest.raises(TreegenError, match="did not write"):
+        outputs.write_folder(Path("../work"), NEW, "test")
+    assert (work / "src.c").read_text() == "x" and visible(tmp_path) == ["work"] and hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])
+def test_a_failure_at_every_swap_point_leaves_the_old_set_or_the_new_one(tmp_path, monkeypatch, exchange):
+    if not exchange:
+        monkeypatch.setenv("TREEGEN_NO_RENAME_EXCHANGE", "1")
+    steps = FOLDER_STEPS if exchange else FALLBACK_STEPS
+    for k, point in enumerate(steps):
+        out = tmp_path / f"out{k}"
+        outputs.write_folder(out, OLD, "test")
+        seen = []
+
+        def fail(name, point=point):
+            seen.append(name)
+            if name == point:
+                raise KeyboardInterrupt(name)
+
+        monkeypatch.setattr(outputs, "_step", fail)
+        with pytest.raises(KeyboardInterrupt):
+            outputs.write_folder(out, NEW, "test")
+        monkeypatch.setattr(outputs, "_step", lambda name: None)
+        assert point in seen
+        assert contents(out) in (OLD, NEW), point  # never a mix, never missing
+        assert hidden(tmp_path) == [], point  # nothing left behind
+        outputs.write_folder(out, NEW, "test")  # and the next run goes through
+        assert contents(out) == NEW
+
+
+def test_a_failure_while_building_leaves_nothing(tmp_path):
+    def build(work):
+        (work / "a.c").write_bytes(b"half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        outputs.write_folder(tmp_path / "out", build, "test")
+    assert list(tmp_path.iterdir()) == []
+
+
+KILLER = textwrap.dedent("""
+    import os, signal, sys
+    from pathlib import Path
+    from treegen import outputs
+    point, target, kind = sys.argv[1], Path(sys.argv[2]), sys.argv[3]
+    def die(name):
+        if name == point:
+            os.kill(os.getpid(), signal.SIGKILL)
+    outputs._step = die
+    if kind == "folder":
+        outputs.write_folder(target, {"a.c": b"new c\\n", "a.h": b"new h\\n"}, "test")
+    else:
+        outputs.write_file(target, b'{"format": "treegen.metrics", "new": true}')
+""")
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])
+def test_sigkill_at_every_swap_point_leaves_a_whole_set_and_only_hidden_temps(tmp_path, exchange):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if not exchange:
+        env["TREEGEN_NO_RENAME_EXCHANGE"] = "1"
+    for k, point in enumerate(FOLDER_STEPS if exchange else FALLBACK_STEPS):
+        parent = tmp_path / str(k)
+        out = parent / "out"
+        outputs.write_folder(out, OLD, "test")
+        run = subprocess.run([sys.executable, "-c", KILLER, point, str(out), "folder"], env=env)
+        assert run.returncode == -signal.SIGKILL, point
+        if point == "rename new" and not exchange:
+            assert not out.exists()  # the one window of the fallback: no folder, never a mixed one
+            outputs.check_folder(out)  # which the next command's first check closes: the old set is put back
+        assert contents(out) in (OLD, NEW), point
+        assert visible(parent) == ["out"], point  # temps are hidden siblings
+        outputs.write_folder(out, NEW, "test")  # the next write removes what the killed one left
+        assert contents(out) == NEW and hidden(parent) == [], point
+
+
+def test_a_report_file_replaces_only_a_treegen_json(tmp_path):
+    mine = tmp_path / "thesis.tex"
+    mine.write_text("\\documentclass{article}")
+    with pytest.raises(TreegenError, match="not a JSON file treegen wrote"):
+        outputs.write_file(mine, b"{}")
+    assert mine.read_text() == "\\documentclass{article}"
+    ours = tmp_path / "r.json"
+    outputs.write_file(ours, b'{"format": "treegen.metrics", "version": 1}\n')
+    outputs.write_file(ours, b'{"format": "treegen.metrics", "version": 1, "n": 2}\n')
+    assert json.loads(ours.read_text())["n"] == 2 and hidden(tmp_path) == []
+
+
+def test_sigkill_inside_a_file_write_leaves_the_old_file_and_a_hidden_temp_the_next_write_removes(tmp_path):
+    target = tmp_path / "r.json"
+    old = b'{"format": "treegen.metrics", "old": true}'
+    target.write_bytes(old)
+    run = subprocess.run([sys.executable, "-c", KILLER, "file written", str(target), "file"],
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert run.returncode == -signal.SIGKILL
+    assert target.read_bytes() == old and visible(tmp_path) == ["r.json"] and len(hidden(tmp_path)) == 1
+    outputs.write_file(target, b'{"format": "treegen.metrics"}')
+    assert hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize("make,message", [
+    (lambda t: Path("/proc/treegen-out"), "cannot write there"),
+    (lambda t: (t / "file").write_text("x") and t / "file" / "out", "parent folder is a file"),
+])
+def test_unwritable_targets_are_found_before_any_work(tmp_path, make, message):
+    with pytest.raises(TreegenError, match=message):
+        outputs.check_folder(make(tmp_path))
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_parent_is_refused(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        with pytest.raises(TreegenError, match="cannot write there"):
+            outputs.check_folder(ro / "out")
+    finally:
+        ro.chmod(0o755)
