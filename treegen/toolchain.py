@@ -54,8 +54,12 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
-def run_compiler(args: list[str], cwd=None, what: str = "the C compiler", timeout: float | None = None) -> str:
-    """Run `$CC args...`; returns its stderr (warnings). A failure or a timeout is a TreegenError with its output."""
+def run_compiler(args: list[str], cwd=None, what: str = "the C compiler", timeout: float | None = None,
+                 output: str = "stderr") -> str:
+    """Run `$CC args...`; returns its stderr (warnings) or, with output="stdout", what it printed (-E).
+
+    A failure or a timeout is a TreegenError carrying the compiler's own words.
+    """
     cmd = [*c_compiler(), *args]
     limit = timeout_s() if timeout is None else timeout
     proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -72,7 +76,7 @@ def run_compiler(args: list[str], cwd=None, what: str = "the C compiler", timeou
         raise
     if proc.returncode != 0:
         raise TreegenError(f"{what} failed ({shlex.join(cmd)}):\n{(err or out).strip()}")
-    return err
+    return out if output == "stdout" else err
 
 
 def _kill_group(proc: subprocess.Popen) -> None:

@@ -9,16 +9,12 @@ Value references: 0 = the output (the action), 1..N = the inputs in the tree's o
 from __future__ import annotations
 
 import io
-import os
 import platform
-import shlex
-import shutil
-import subprocess
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 
+from treegen import toolchain
 from treegen.errors import TreegenError
 from treegen.export import c as c_export
 from treegen.export.formatting import number
@@ -65,7 +61,7 @@ def build(context: dict) -> bytes:
     _check_platform()
     texts = render(context)
     name = context["name"]
-    with tempfile.TemporaryDirectory(prefix="treegen-fmu-") as tmp:
+    with toolchain.build_dir() as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
         for member, text in texts.items():
@@ -91,12 +87,7 @@ def _check_platform() -> None:
         raise TreegenError(f"the FMU binary is built for linux64 only; this is {sys.platform} {platform.machine()}")
 
 
-def c_compiler() -> list[str]:
-    """The system C compiler as an argv prefix: $CC if set, else cc; a TreegenError if there is none."""
-    cc = shlex.split(os.environ.get("CC", "")) or ["cc"]
-    if shutil.which(cc[0]) is None:
-        raise TreegenError(f"no C compiler found ({cc[0]!r}); install gcc or set CC to build the FMU binary")
-    return cc
+c_compiler = toolchain.c_compiler  # the one home of compiler lookup; kept here for existing callers
 
 
 def fmi2_headers() -> Path:
@@ -112,8 +103,6 @@ def fmi2_headers() -> Path:
 
 
 def compile_shared(sources: list[str], out: Path, include_dirs=(), extra_flags=(), cwd=None) -> None:
-    """Compile C sources into a shared library; a compiler failure is a TreegenError with its output."""
-    cmd = [*c_compiler(), *CFLAGS, *extra_flags, *[f"-I{d}" for d in include_dirs], *sources, "-o", str(out)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
-    if proc.returncode != 0:
-        raise TreegenError(f"the C compiler failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
+    """Compile C sources into a shared library; a failure or a timeout is a TreegenError (treegen.toolchain)."""
+    toolchain.run_compiler([*CFLAGS, *extra_flags, *[f"-I{d}" for d in include_dirs], *sources, "-o", str(out)],
+                           cwd=cwd, what="the C compiler (building the FMU binary)")

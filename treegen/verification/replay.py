@@ -1,15 +1,14 @@
-"""Replaying a counterexample through the exported controllers: the C source (gcc, ctypes) and the Python module."""
+"""Replaying a counterexample through the exported controllers: the C source ($CC, ctypes) and the Python module."""
 
 from __future__ import annotations
 
 import ctypes
 import importlib.util
 import math
-import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
+from treegen import toolchain
 from treegen.errors import TreegenError
 
 MAX_PATH = 128  # nodes a path may write; the tree file's depth limit is 64
@@ -22,16 +21,11 @@ class CController:
         self.source = Path(source)
         self.name = self.source.stem  # the exporter names the file after its C prefix
         self.n_inputs = n_inputs
-        gcc = shutil.which("gcc")
-        if gcc is None:
-            raise TreegenError(f"{source}: gcc is not on PATH, so the exported C cannot be replayed")
         self._dir = tempfile.TemporaryDirectory(prefix="treegen-verify-")
         lib = Path(self._dir.name) / f"lib{self.name}.so"
         # the same flags a careful embedder would use; the source itself pins fp-contract off and rejects fast-math
-        cmd = [gcc, "-std=c99", "-O2", "-shared", "-fPIC", "-fno-fast-math", "-o", str(lib), str(self.source)]
-        run = subprocess.run(cmd, capture_output=True, text=True)
-        if run.returncode != 0:
-            raise TreegenError(f"{source}: gcc failed ({run.stderr.strip().splitlines()[-1] if run.stderr else run.returncode})")
+        toolchain.run_compiler(["-std=c99", "-O2", "-shared", "-fPIC", "-fno-fast-math", "-o", str(lib),
+                                str(self.source)], what=f"{source}: the C compiler (replaying the exported C)")
         self._lib = ctypes.CDLL(str(lib))
         try:
             self._act = getattr(self._lib, f"{self.name}_act")

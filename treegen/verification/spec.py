@@ -19,6 +19,7 @@ from treegen.verification.encoding import Box
 KINDS = ("output_bounds", "sign", "threshold", "equivalence")
 EXPECT = ("holds", "refuted")
 _CLAIM = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|<|>)\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
+MAX_TEACHER_SAMPLES = 1_000_000  # states sampled per property: 1e6 x 4 float64 is 32 MB; 1e9 would be 30 GB
 _COMMON = {"name", "kind", "description", "expect", "box", "nonfinite", "teacher_samples"}
 _KEYS = {
     "output_bounds": _COMMON | {"low", "high"},
@@ -133,7 +134,8 @@ def _property(path: Path, k: int, raw: dict) -> Property:
         fail(f"'expect' must be 'holds' or 'refuted', got {expect!r}")
     prop = Property(name=name, kind=kind, source=where, expect=expect, raw=raw,
                     description=_str(raw, "description", "", fail),
-                    box=_box(raw, fail), teacher_samples=_int(raw, "teacher_samples", 10000, fail))
+                    box=_box(raw, fail), teacher_samples=_int(raw, "teacher_samples", 10000, fail,
+                                                                   high=MAX_TEACHER_SAMPLES))
     if kind == "output_bounds":
         prop.low, prop.high = _num(raw, "low", None, fail), _num(raw, "high", None, fail)
         if prop.low is not None and prop.high is not None and not prop.low <= prop.high:
@@ -173,10 +175,12 @@ def _str(raw, key, default, fail):
     return v
 
 
-def _int(raw, key, default, fail):
+def _int(raw, key, default, fail, high=None):
     v = raw.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
         fail(f"{key!r} must be a non-negative integer")
+    if high is not None and v > high:
+        fail(f"{key!r} = {v} is more than the limit {high}")
     return v
 
 

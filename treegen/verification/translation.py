@@ -22,12 +22,8 @@ from __future__ import annotations
 
 import ast
 import math
-import os
 import re
-import shlex
-import shutil
 import struct
-import subprocess
 import time
 from pathlib import Path
 
@@ -565,14 +561,15 @@ def c_act_term(path: Path, inputs: list, assumptions: list | None = None) -> z3.
 
 
 def _preprocess(path: Path) -> str:
-    cc = shlex.split(os.environ.get("CC", "")) or ["cc"]
-    if shutil.which(cc[0]) is None:
-        raise TreegenError(f"{path}: validating C needs a C preprocessor; no C compiler ({cc[0]!r}) was found")
-    cmd = [*cc, "-E", "-P", "-std=c99", f"-I{path.parent}", str(path)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise Unsupported(f"{path}: the C preprocessor failed:\n{proc.stderr.strip()}")
-    return proc.stdout
+    from treegen import toolchain
+
+    try:
+        return toolchain.run_compiler(["-E", "-P", "-std=c99", f"-I{path.parent}", str(path)],
+                                      what=f"{path}: the C preprocessor", output="stdout")
+    except TreegenError as e:
+        if "no C compiler" in str(e):
+            raise TreegenError(f"{path}: validating C needs a C preprocessor; {e}") from None
+        raise Unsupported(str(e)) from None
 
 
 def _type_names(t) -> list[str]:
