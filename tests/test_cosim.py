@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import run_without_heavy_imports
 from treegen import cosim, plant, rollouts
 from treegen import tree as tree_mod
 from treegen.cli import main
@@ -19,19 +20,7 @@ SAMPLE = Path(__file__).parent / "data" / "sample_tree.json"
 SHORT = cosim.Scenario(episodes=3, steps=150)
 
 
-@pytest.fixture(scope="module")
-def sample_tree():
-    return tree_mod.load(SAMPLE)
-
-
-@pytest.fixture(scope="module")
-def sample_fmu(tmp_path_factory):
-    from treegen.export import export
-
-    out = tmp_path_factory.mktemp("fmu")
-    paths = [p for p in export(SAMPLE, "fmu", out, name="treegen_controller") if p.suffix == ".fmu"]
-    assert len(paths) == 1
-    return paths[0]
+# sample_tree and sample_fmu (built once per session) come from conftest.py
 
 
 def _rewrite_fmu(src: Path, dst: Path, drop=lambda name: False, edit=lambda name, data: data) -> Path:
@@ -108,8 +97,7 @@ def test_sign_switch_metrics_per_episode():
 
 
 def test_cosim_module_imports_neither_torch_nor_sklearn():
-    code = "import sys, treegen.cosim; bad = {'torch', 'sklearn'} & set(sys.modules); assert not bad, bad"
-    subprocess.run([sys.executable, "-c", code], check=True)
+    run_without_heavy_imports("import treegen.cosim")
 
 
 # --- the FMU in the loop ------------------------------------------------------------------------------

@@ -95,12 +95,7 @@ def test_c_simulation_rejects_bad_arguments(c_sim):
     assert proc.returncode == 2 and "usage" in proc.stderr
 
 
-@pytest.fixture(scope="module")
-def sample_fmu(tmp_path_factory):
-    from treegen.export import export
-
-    out = tmp_path_factory.mktemp("fmu_example")
-    return next(p for p in export(SAMPLE, "fmu", out, name="treegen_controller") if p.suffix == ".fmu")
+# sample_fmu (built once per session) comes from conftest.py
 
 
 def test_fmpy_simulate_fmu_replays_a_recorded_table(sample_fmu, tmp_path):

@@ -14,6 +14,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from conftest import run_without_heavy_imports
 from test_export_support import (EXTRA_WARNINGS, GENERATED, SAMPLE_TREE, STRICT, CBatch, c_compiler, fmu_platform,
                                  load_python, node_values, random_states, same, special_states, threshold_states)
 from treegen import __version__
@@ -311,10 +312,9 @@ def test_an_export_name_renames_every_identifier(tmp_path):
 
 
 def test_export_and_translation_never_import_sklearn_or_torch():
-    code = ("import sys, treegen.export, treegen.export.fmu, treegen.export.regenerate, "
-            "treegen.verification.translation; from treegen.export import render; from treegen import tree; "
-            "render(tree.load(%r), 'py'); render(tree.load(%r), 'c'); "
-            "print(sorted(m for m in ('sklearn', 'torch') if m in sys.modules))" % (str(SAMPLE_TREE), str(SAMPLE_TREE)))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=GENERATED.parent)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    run_without_heavy_imports(f"""
+        import treegen.export, treegen.export.fmu, treegen.export.regenerate, treegen.verification.translation
+        from treegen.export import render
+        from treegen import tree
+        render(tree.load({str(SAMPLE_TREE)!r}), 'py'); render(tree.load({str(SAMPLE_TREE)!r}), 'c')
+    """)

@@ -30,14 +30,12 @@ CO_SIMULATION, MODEL_EXCHANGE = 1, 0
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    """The sample tree exported as an FMU, and that FMU unpacked."""
+def built(sample_fmu, tmp_path_factory):
+    """The sample tree's FMU (conftest builds it once per session), and that FMU unpacked."""
     fmu_platform()
-    out = tmp_path_factory.mktemp("fmu")
-    fmu_path = export(SAMPLE_TREE, "fmu", out)[0]
-    unzipped = out / "unzipped"
-    zipfile.ZipFile(fmu_path).extractall(unzipped)
-    return {"fmu": fmu_path, "dir": unzipped, "tree": tree_mod.load(SAMPLE_TREE)}
+    unzipped = tmp_path_factory.mktemp("fmu") / "unzipped"
+    zipfile.ZipFile(sample_fmu).extractall(unzipped)
+    return {"fmu": sample_fmu, "dir": unzipped, "tree": tree_mod.load(SAMPLE_TREE)}
 
 
 def test_fmu_is_written_as_name_dot_fmu_with_the_expected_members(built):

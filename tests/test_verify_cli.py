@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import z3
 
+from conftest import run_without_heavy_imports
 from treegen import tree as tree_mod
 from treegen.cli import main
 from treegen.verification import run as run_mod
@@ -291,15 +292,11 @@ box = { x = [-0.1, 0.1], theta = [0.0, 0.2], x_dot = [-0.1, 0.1], theta_dot = [-
 
 def test_verification_never_imports_torch_or_sklearn(tmp_path):
     spec = write_spec(tmp_path, SIGN_SPEC)
-    code = textwrap.dedent(f"""
-        import sys
+    run_without_heavy_imports(f"""
         from treegen.cli import main
         rc = main(["verify", {str(SAMPLE)!r}, "--spec", {str(spec)!r}, "--no-teacher"])
-        bad = [m for m in ("torch", "sklearn") if m in sys.modules]
-        assert rc == 0 and not bad, (rc, bad)
+        assert rc == 0, rc
     """)
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert run.returncode == 0, run.stderr
 
 
 def test_an_equivalence_with_a_missing_tree_file_fails_before_any_query(tmp_path, capsys):

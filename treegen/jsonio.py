@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 from treegen.errors import TreegenError
@@ -59,35 +58,12 @@ def document(fmt: str, body: dict) -> dict:
 
 def read_regular_file(path: Path | str, what: str = "file", limit: int = MAX_READ_BYTES) -> bytes:
     """The bytes of a regular file, read with a real cap (a FIFO, a device or /dev/zero is refused, not read)."""
-    path = Path(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except FileNotFoundError:
-        raise TreegenError(f"{path}: no such {what}") from None
-    except IsADirectoryError:
-        raise TreegenError(f"{path}: is a folder, not a {what}") from None
-    except OSError as e:
-        raise TreegenError(f"{path}: cannot read ({e.strerror or e})") from None
-    try:
-        import stat
+    from treegen.tree import TreeFileError, read_regular_file as read
 
-        st = os.fstat(fd)
-        if stat.S_ISDIR(st.st_mode):
-            raise TreegenError(f"{path}: is a folder, not a {what}")
-        if not stat.S_ISREG(st.st_mode):
-            raise TreegenError(f"{path}: is not a regular file (a device, FIFO or socket); give a {what}")
-        chunks, total = [], 0
-        while True:
-            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            total += len(chunk)
-            if total > limit:
-                raise TreegenError(f"{path}: larger than the {limit}-byte limit for a {what}")
-        return b"".join(chunks)
-    finally:
-        os.close(fd)
+    try:
+        return read(path, what, limit)
+    except TreeFileError as e:
+        raise TreegenError(str(e)) from None
 
 
 def load(path: Path | str, fmt: str | None = None, what: str = "JSON file", legacy=None) -> dict:

@@ -252,7 +252,7 @@ def remove_stale_temps(target: Path) -> None:
         parts = p.name[len(prefix):].split("-")
         if len(parts) < 3 or parts[0] not in ("new", "old") or not parts[1].isdigit():
             continue
-        if _alive(int(parts[1])) and int(parts[1]) != os.getpid():
+        if process_alive(int(parts[1])) and int(parts[1]) != os.getpid():
             continue  # another treegen is writing right now
         moved_aside = p / target.name
         if parts[0] == "old" and not os.path.lexists(target) and moved_aside.is_dir():
@@ -266,7 +266,8 @@ def remove_stale_temps(target: Path) -> None:
                 pass
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether a process of this id exists (a temp whose writer is alive is left alone)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -3,7 +3,7 @@
 The compiler is $CC (split like a shell word list) if set, else `cc`. A compile runs in its own process group
 with a time limit (TREEGEN_CC_TIMEOUT seconds, default 600); on a timeout, an error or an interrupt the whole
 group (driver, cc1, as, ld) is killed, so no compiler outlives treegen. The driver also gets SIGKILL if treegen
-itself is killed (Linux PR_SET_PDEATHSIG). Build folders are `treegen-build-PID-*` in the temp folder; one left by a
+itself is killed, even by SIGKILL (Linux: PR_SET_PDEATHSIG on a guarding sh that kills the group). Build folders are `treegen-build-PID-*` in the temp folder; one left by a
 killed treegen is removed by the next build.
 """
 
@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 from treegen.errors import TreegenError
+from treegen.outputs import process_alive
 
 DEFAULT_TIMEOUT_S = 600.0
 BUILD_PREFIX = "treegen-build-"
@@ -45,24 +46,33 @@ def timeout_s() -> float:
     return value
 
 
+# The compiler runs under a small sh that, when treegen dies (PR_SET_PDEATHSIG sends it SIGTERM), kills its whole
+# process group: the driver and the cc1/as/ld it started. Signalling the driver alone would orphan cc1.
+_GROUP_GUARD = ['sh', '-c', 'trap "trap - TERM; kill 0" TERM; "$@" & wait $!', 'treegen-cc']
+
+
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     try:
         import ctypes
 
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except Exception:
         pass
 
 
 def run_compiler(args: list[str], cwd=None, what: str = "the C compiler", timeout: float | None = None,
-                 output: str = "stderr") -> str:
+                 output: str = "stderr", tmpdir=None) -> str:
     """Run `$CC args...`; returns its stderr (warnings) or, with output="stdout", what it printed (-E).
 
-    A failure or a timeout is a TreegenError carrying the compiler's own words.
+    A failure or a timeout is a TreegenError carrying the compiler's own words. tmpdir (default: cwd) becomes the
+    compiler's TMPDIR, so its own temporaries (cc*.s) live in treegen's build folder and go with it.
     """
     cmd = [*c_compiler(), *args]
     limit = timeout_s() if timeout is None else timeout
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    guarded = [*_GROUP_GUARD, *cmd] if sys.platform.startswith("linux") and shutil.which("sh") else cmd
+    scratch = tmpdir if tmpdir is not None else cwd
+    env = dict(os.environ, TMPDIR=str(scratch)) if scratch is not None else None
+    proc = subprocess.Popen(guarded, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True,
                             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     try:
@@ -107,18 +117,8 @@ def _remove_stale_builds() -> None:
         if not p.name.startswith(BUILD_PREFIX) or not p.is_dir() or p.is_symlink():
             continue
         pid = p.name[len(BUILD_PREFIX):].split("-")[0]
-        if not pid.isdigit() or _alive(int(pid)):
+        if not pid.isdigit() or process_alive(int(pid)):
             continue
         with contextlib.suppress(OSError):
             if p.stat().st_uid == os.getuid():
                 shutil.rmtree(p, ignore_errors=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

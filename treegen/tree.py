@@ -235,39 +235,43 @@ def save(tree: Tree, path: Path | str) -> None:
     atomic_write(path, tree.to_bytes())
 
 
-def load(path: Path | str) -> Tree:
-    """Read and validate a tree file; any problem is a TreeFileError naming the file and field."""
+def read_regular_file(path: Path | str, what: str = "tree file", limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file, read with a real cap; a folder, device, FIFO or socket is a TreeFileError."""
     path = Path(path)
     try:
         # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below as not a regular file
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
-        raise TreeFileError(f"{path}: no such tree file") from None
+        raise TreeFileError(f"{path}: no such {what}") from None
     except IsADirectoryError:
-        raise TreeFileError(f"{path}: is a directory, not a tree file") from None
+        raise TreeFileError(f"{path}: is a directory, not a {what}") from None
     except OSError as e:
         raise TreeFileError(f"{path}: cannot read ({e.strerror})") from None
     try:
         st = os.fstat(fd)
         if stat.S_ISDIR(st.st_mode):
-            raise TreeFileError(f"{path}: is a directory, not a tree file")
+            raise TreeFileError(f"{path}: is a directory, not a {what}")
         if not stat.S_ISREG(st.st_mode):
-            raise TreeFileError(f"{path}: is not a regular file (a device, FIFO or socket), so not a tree file")
+            raise TreeFileError(f"{path}: is not a regular file (a device, FIFO or socket), so not a {what}")
         chunks, total = [], 0
-        while True:  # the cap is on what is read, not on what stat says (a file may grow while it is read)
-            chunk = os.read(fd, min(1 << 20, MAX_FILE_BYTES + 1 - total))
+        while True:  # the cap is on what is read, not on what stat says (/dev/zero, a file that grows)
+            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
             if not chunk:
                 break
             chunks.append(chunk)
             total += len(chunk)
-            if total > MAX_FILE_BYTES:
-                raise TreeFileError(f"{path}: larger than the {MAX_FILE_BYTES}-byte limit")
-        raw = b"".join(chunks)
+            if total > limit:
+                raise TreeFileError(f"{path}: larger than the {limit}-byte limit for a {what}")
+        return b"".join(chunks)
     except OSError as e:
         raise TreeFileError(f"{path}: cannot read ({e.strerror})") from None
     finally:
         os.close(fd)
-    return loads(raw, source=str(path))
+
+
+def load(path: Path | str) -> Tree:
+    """Read and validate a tree file; any problem is a TreeFileError naming the file and field."""
+    return loads(read_regular_file(path), source=str(path))
 
 
 def loads(raw: bytes | str, source: str = "<tree>") -> Tree:
