@@ -79,8 +79,8 @@ def run_compiler(args: list[str], cwd=None, what: str = "the C compiler", timeou
         out, err = proc.communicate(timeout=limit)
     except subprocess.TimeoutExpired:
         _kill_group(proc)
-        raise TreegenError(f"{what} took longer than {limit:g} s and was stopped ({shlex.join(cmd)[:200]}); "
-                           "a smaller tree compiles faster, or raise TREEGEN_CC_TIMEOUT") from None
+        raise TreegenError(f"{what} took longer than {limit:g} s and was stopped; a smaller tree compiles faster, "
+                           "or raise TREEGEN_CC_TIMEOUT (seconds)") from None
     except BaseException:
         _kill_group(proc)
         raise
