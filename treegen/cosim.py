@@ -507,17 +507,18 @@ def _finite(v) -> float | None:
 
 
 # --- the run --------------------------------------------------------------------------------------
-def cosimulate(fmu_path, tree_path, scenario: Scenario, teacher: bool = False, teacher_dir=None,
+def cosimulate(fmu_path, tree_path, scenario: Scenario, teacher=None, teacher_dir=None,
                progress: bool = False, policies=None) -> dict:
-    """Run the FMU, the tree (and the teacher) on the scenario's episodes; the result dict of the report."""
+    """Run the FMU, the tree (and the teacher) on the scenario's episodes; the result dict of the report.
+
+    teacher: a loaded teacher (.act, .digest) for a comparison row; the caller loads it, so torch stays out of here.
+    """
     tree = tree_mod.load(tree_path)
     input_indices(tree.inputs, f"tree {tree_path}")
     loop = Loop(scenario)
     teacher_act, teacher_info = None, None
-    if teacher or teacher_dir is not None:
-        from treegen.teacher import SHIPPED_TEACHER, Teacher  # torch only when the teacher row is asked for
-
-        t = Teacher(SHIPPED_TEACHER if teacher_dir is None else teacher_dir)
+    if teacher is not None and teacher is not False:
+        t = teacher
         teacher_act = lambda obs: float(t.act(obs[None, :])[0])  # noqa: E731
         teacher_info = {"dir": "shipped" if teacher_dir is None else str(teacher_dir), "sha256": t.digest}
     tree_act = tree_policy(tree)
@@ -638,30 +639,3 @@ def format_table(result: dict) -> str:
         out.append(f"MISMATCH: first difference in episode {d['episode']} (seed {d['seed']}) at step {d['step']} "
                    f"({d['kind']}): state [{state}], FMU force {d['fmu']!r}, tree force {d['tree']!r}")
     return "\n".join(out)
-
-
-def _parse_floats(text: str, option: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise TreegenError(f"{option} {text!r}: expected comma-separated numbers") from None
-
-
-def scenario_from_args(a) -> Scenario:
-    return Scenario(episodes=a.episodes, steps=a.steps, seed=a.seed, init_noise=a.init_noise,
-                    push_time=a.push_time, push_force=a.push_force, push_on=a.push_on,
-                    push_duration=a.push_duration, sensor_noise=_parse_floats(a.sensor_noise, "--sensor-noise"))
-
-
-def run_cosim(a) -> int:
-    """`treegen cosim`: prints the table, writes the JSON report; exit 1 if the FMU and the tree differ."""
-    tree_path = a.tree if a.tree is not None else find_source_tree(a.fmu)
-    result = cosimulate(a.fmu, tree_path, scenario_from_args(a), teacher=a.teacher, teacher_dir=a.teacher_dir,
-                        progress=not a.no_progress)
-    if a.report is not None:
-        try:
-            tree_mod.atomic_write(a.report, tree_mod.canonical_json(result))
-        except OSError as e:
-            raise TreegenError(f"--report {a.report}: cannot write ({e.strerror or e})") from None
-    print(format_table(result))
-    return 0 if result["match"]["ok"] else 1

@@ -316,9 +316,14 @@ def cosim(cfg: CosimConfig) -> CosimResult:
     check_seed(scenario.seed, span=scenario.episodes)
     if cfg.report is not None:
         outputs.check_file(cfg.report)
-    teacher_dir = resources.teacher_dir(cfg.teacher_dir) if cfg.teacher else cfg.teacher_dir
+    teacher = None
+    if cfg.teacher:
+        import torch
+
+        torch.set_num_threads(1)  # one step at a time: threads cost more than they bring (4.1 s against 17-28 s)
+        teacher = _load_teacher(cfg.teacher_dir)
     tree_path = cfg.tree if cfg.tree is not None else cosim_mod.find_source_tree(cfg.fmu)
-    result = cosim_mod.cosimulate(cfg.fmu, tree_path, scenario, teacher=cfg.teacher, teacher_dir=teacher_dir,
+    result = cosim_mod.cosimulate(cfg.fmu, tree_path, scenario, teacher=teacher, teacher_dir=cfg.teacher_dir,
                                   progress=cfg.progress)
     if cfg.report is not None:
         outputs.write_file(cfg.report, jsonio.dumps(jsonio.document("treegen.cosim-report", result)))
