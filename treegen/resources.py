@@ -20,23 +20,22 @@ TEACHER_WEIGHTS_MAX_BYTES = 512 << 20
 MAX_HIDDEN = 4096  # units per layer: 4096^2 float32 is 64 MiB, far above any pendulum policy
 
 
-def _data_dir(checkout_name: str, package: str) -> Path:
+def _data_dir(checkout_name: str, installed_name: str) -> Path:
+    """checkout_name beside the package in a source checkout, else the package's own installed_name folder."""
     checkout = PACKAGE.parent / checkout_name
     if checkout.is_dir() and (PACKAGE.parent / "pyproject.toml").is_file():
         return checkout
-    from importlib.resources import files
-
-    return Path(str(files(package)))
+    return PACKAGE / installed_name
 
 
 def templates_dir() -> Path:
     """The templates/ folder: beside the package in a checkout, or treegen/templates in a wheel."""
-    return _data_dir("templates", "treegen.templates")
+    return _data_dir("templates", "templates")
 
 
 def specs_dir() -> Path:
     """The property specs: verify/ in a checkout, treegen/specs in a wheel."""
-    return _data_dir("verify", "treegen.specs")
+    return _data_dir("verify", "specs")
 
 
 def spec_file(name: str = "default.toml") -> Path:
