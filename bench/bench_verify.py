@@ -18,10 +18,12 @@ import z3
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the reference encoding is a test oracle, kept out of the package
 
 from treegen import tree as tree_mod  # noqa: E402
 from treegen.verification import spec as spec_mod  # noqa: E402
-from treegen.verification.encoding import LiteralFPDomain, bit_blasting_solver  # noqa: E402
+from oracles import LiteralFPDomain  # noqa: E402
+from treegen.verification.encoding import bit_blasting_solver  # noqa: E402
 from treegen.verification.properties import problem_for  # noqa: E402
 from treegen.verification.query import rlimit_count  # noqa: E402
 from treegen.verification.solve import decide  # noqa: E402

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import z3
 
+from oracles import LiteralFPDomain
 from treegen import tree as tree_mod
 from treegen.tree import Feature
 from treegen.verification import encoding, spec as spec_mod
@@ -292,7 +293,7 @@ def test_verdicts_agree_with_the_reference_ieee_encoding(seed):
     problem = LeafProblem(tree, box, lambda v: not v >= 0.0)
     ours = decide(problem, z3.Context())
     ctx = z3.Context()
-    ref = encoding.LiteralFPDomain(ctx, tree.inputs, box)
+    ref = LiteralFPDomain(ctx, tree.inputs, box)
     bad = [z3.And(ref.path(tree, k)) for k in problem.bad_leaves]
     s = encoding.bit_blasting_solver(ctx)
     s.add(*ref.constraints, z3.Or(bad) if bad else z3.BoolVal(False, ctx))

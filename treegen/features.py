@@ -7,7 +7,7 @@ import numpy as np
 from treegen import plant
 from treegen.tree import Feature
 
-DEFAULT_KD = 0.2  # s: chosen from the teacher's own linear fit (see suggest_kd) and the sweep in docs/RESULTS.md
+DEFAULT_KD = 0.2  # s: chosen from the teacher's own linear fit (`treegen teacher suggest-kd`) and the sweep in docs/RESULTS.md
 FEATURE_SETS = ("raw", "pole_urgency", "teacher_projection")
 
 
@@ -25,11 +25,6 @@ def linear_fit(states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, flo
     a = np.column_stack([states, np.ones(len(states))])
     sol, *_ = np.linalg.lstsq(a, actions, rcond=None)
     return sol[:-1], float(sol[-1])
-
-
-def suggest_kd(states: np.ndarray, actions: np.ndarray) -> float:
-    """Kd as the ratio of the teacher's linear-fit weights on theta_dot and theta."""
-    return kd_from_weights(linear_fit(states, actions)[0])
 
 
 def kd_from_weights(w: np.ndarray) -> float:

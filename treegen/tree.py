@@ -91,9 +91,6 @@ class Tree:
     def leaves(self) -> list[Node]:
         return [nd for nd in self.nodes if nd.is_leaf]
 
-    def node_depth(self, node_id: int) -> int:
-        return self._depths[node_id]
-
     # --- semantics ------------------------------------------------------------------------------
     def check_states(self, states) -> np.ndarray:
         """States as a float64 (n, inputs) array; a wrong shape is a ValueError naming the expected one."""

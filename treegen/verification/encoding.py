@@ -417,17 +417,6 @@ class FPDomain:
         return out
 
 
-class LiteralFPDomain(FPDomain):
-    """The reference encoding (slow; for cross-checks and bench/): every split as written, float32(v) <= t."""
-
-    def split(self, feature: Feature, threshold: float, missing_left: bool):
-        v = self.feature(feature)
-        as32 = z3.fpToFP(self.rne, z3.fpToFP(self.rne, v, z3.Float32(self.ctx), self.ctx), self.sort, self.ctx)
-        left = z3.If(z3.fpIsNaN(v, self.ctx), z3.BoolVal(missing_left, self.ctx),
-                     z3.fpLEQ(as32, self.val(threshold), self.ctx))
-        return left, z3.Not(left)
-
-
 def bit_blasting_solver(ctx: z3.Context) -> z3.Solver:
     """A solver for pure floating-point queries: FP to bit-vectors to SAT (faster here than the default QF_FP)."""
     t = [z3.Tactic(name, ctx) for name in ("simplify", "fpa2bv", "simplify", "bit-blast", "sat")]
