@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from strategies import threshold_and_value
 from sklearn.tree import DecisionTreeRegressor
 
 from treegen import features, tree
@@ -102,8 +103,9 @@ def test_float32_le_bound_is_exact(t):
 
 
 @settings(max_examples=2000, deadline=None)
-@given(st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False))
-def test_float32_le_bound_rewrite(t, v):
+@given(threshold_and_value())
+def test_float32_le_bound_rewrite(tv):
+    t, v = tv  # v at, a few ulps around, or at a float32 rounding boundary of t (strategies.py)
     with np.errstate(over="ignore"):
         assert (float(np.float32(v)) <= t) == (v <= tree.float32_le_bound(t))
 
