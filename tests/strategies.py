@@ -14,9 +14,9 @@ def _float32_neighbours(t: float) -> list[float]:
     """The float32 values next to t and the float64 midpoints between them: where float32(v) <= t flips."""
     with np.errstate(over="ignore"):
         f = np.float32(t)
-    if not np.isfinite(f):
-        return []
-    down, up = np.nextafter(f, np.float32(-np.inf)), np.nextafter(f, np.float32(np.inf))
+        if not np.isfinite(f):
+            return []
+        down, up = np.nextafter(f, np.float32(-np.inf)), np.nextafter(f, np.float32(np.inf))
     out = [float(f), float(down), float(up)]
     for a, b in ((float(down), float(f)), (float(f), float(up))):
         if math.isfinite(a) and math.isfinite(b):
