@@ -409,3 +409,14 @@ def test_cli_report_with_the_shipped_teacher(tmp_path, capsys):
     manifest = json.loads((tmp_path / "r" / MANIFEST).read_text())
     assert manifest["tree"]["sha256"] == sample_tree().sha256
     assert "learning_curve" in manifest["figures"]  # the shipped teacher's training log has one
+
+
+def test_the_verification_section_is_a_table_of_properties_not_raw_json(report):
+    html = (report / "index.html").read_text()
+    section = html[html.index('<section id="verification">'):html.index("</section>", html.index('id="verification"'))]
+    assert "<pre>" not in section and '"properties"' not in section
+    assert "<th>verdict</th>" in section and "<th>counterexample</th>" in section
+    assert "FAILED: bounded_output" in section  # the summary row says what failed
+    rows = re.findall(r"<tr>(.*?)</tr>", section, re.S)
+    bounded = next(r for r in rows if "bounded_output" in r and "<td>" in r and "refuted" in r)
+    assert "theta = 0.1" in bounded

@@ -78,9 +78,6 @@ def compact_json(v) -> str:
 # the headline metrics first, in the order `treegen evaluate` prints them; any others follow as they come
 METRIC_ORDER = ("success_rate", "mean_return", "max_abs_theta", "max_abs_theta_steady", "max_abs_x",
                 "sign_switches_per_s", "sign_switches_per_s_deadband", "mse", "r2", "r2_visited", "depth", "leaves")
-# the columns a property table shows first; hashes stay in the JSON below it
-PROPERTY_ORDER = ("name", "kind", "expect", "verdict", "as_expected", "replays", "counterexample", "teacher",
-                  "seconds", "description")
 
 
 def _ordered(keys: list[str], first: tuple[str, ...]) -> list[str]:
@@ -135,36 +132,65 @@ def _summary_cell(v) -> str:
     return text if len(text) <= CELL_LIMIT else text[: CELL_LIMIT - 1] + "…"
 
 
-def verify_view(report: dict | None, tree_sha256: str) -> dict | None:
-    """A verification report laid out as tables, whatever its exact shape: scalars as rows, lists of objects as tables.
+# the property table of the verification section: (column title, how to read it from one property)
+PROPERTY_COLUMNS = (
+    ("property", lambda p: p.get("name")),
+    ("kind", lambda p: p.get("kind")),
+    ("expected", lambda p: p.get("expect")),
+    ("verdict", lambda p: p.get("verdict")),
+    ("as expected", lambda p: p.get("as_expected")),
+    ("replays", lambda p: p.get("replays")),
+    ("counterexample", lambda p: _counterexample_cell(p.get("counterexample"))),
+    ("teacher", lambda p: (p.get("teacher") or {}).get("verdict") if isinstance(p.get("teacher"), dict) else None),
+    ("seconds", lambda p: p.get("seconds")),
+    ("rlimit", lambda p: p.get("rlimit")),
+)
 
-    A table keeps the columns that read as one cell: scalars, counterexamples, and nested checks with a verdict.
-    """
+
+def _counterexample_cell(cex) -> str | None:
+    """A counterexample as one line: the state's values (exact hex in the JSON report) and the output."""
+    if not isinstance(cex, dict):
+        return None if cex is None else _summary_cell(cex)
+    state = cex.get("state")
+    if isinstance(state, dict):
+        parts = [f"{k} = {v.get('value') if isinstance(v, dict) else v}" for k, v in state.items()]
+        if "output" in cex:
+            parts.append(f"-> {cex['output']}")
+        return ", ".join(str(p) for p in parts)
+    return _summary_cell(cex)
+
+
+def verify_view(report: dict | None, tree_sha256: str) -> dict | None:
+    """A verification report as two tables: its summary (verdict, counts, proof of the split rewrite, time) and one
+    row per property (verdict, expectation, replay, counterexample, teacher check, cost)."""
     if report is None:
         return None
-    scalars, tables = [], []
-    for key, value in report.items():
-        if isinstance(value, list) and value and all(isinstance(r, dict) for r in value):
-            cols: list[str] = []
-            for r in value:
-                cols += [c for c, v in r.items() if c not in cols and _one_cell(c, v)]
-            cols = _ordered([c for c in cols if all(_one_cell(c, r.get(c)) for r in value)
-                             and not c.endswith("sha256")], PROPERTY_ORDER)
-            tables.append({"name": key, "columns": cols,
-                           "rows": [[_summary_cell(r[c]) if c in r else "" for c in cols] for r in value]})
-        else:
-            scalars.append({"key": key, "value": _summary_cell(value)})
+    summary = report.get("summary") if isinstance(report.get("summary"), dict) else {}
+    rows = []
+    if "ok" in report:
+        failed = summary.get("failed") or []
+        rows.append(("result", "every property as expected" if report["ok"] else
+                     "FAILED: " + (", ".join(map(str, failed)) if failed else "the split rewrite proof")))
+    for key, title in (("properties", "properties"), ("rewrite_proved", "split rewrite proved"),
+                       ("bad_specs", "specs the teacher violates"), ("seconds", "seconds")):
+        if key in summary:
+            rows.append((title, summary[key]))
+    for key in ("tool", "z3", "specs"):
+        if key in report:
+            rows.append((key, report[key]))
+    known = {"summary", "ok", "tool", "z3", "specs", "properties", "split_rewrite_proof", "tree", "format",
+             "version"}
+    rows += [(k, v) for k, v in report.items() if k not in known and not isinstance(v, (list, dict))]
+    props = [p for p in report.get("properties", []) if isinstance(p, dict)] \
+        if isinstance(report.get("properties"), list) else []
+    table = {"columns": [c for c, _ in PROPERTY_COLUMNS],
+             "rows": [[_summary_cell(read(p)) if read(p) is not None else "" for _, read in PROPERTY_COLUMNS]
+                      for p in props]}
     shas = {v for k, v in report.items() if k in ("tree_sha256", "sha256") and isinstance(v, str)}
     if isinstance(report.get("tree"), dict) and isinstance(report["tree"].get("sha256"), str):
         shas.add(report["tree"]["sha256"])
-    return {"scalars": scalars, "tables": tables, "raw": json.dumps(report, indent=1, sort_keys=True),
+    return {"summary": [{"key": k, "value": _summary_cell(v)} for k, v in rows], "properties": table,
             "sha_mismatch": bool(shas) and tree_sha256 not in shas}
-
-
-def _one_cell(key: str, v) -> bool:
-    if v is None or isinstance(v, (str, bool, int, float)):
-        return True
-    return key == "counterexample" or (isinstance(v, dict) and isinstance(v.get("verdict"), str))
 
 
 def render_rules(tree, rules: list[dict], facts: dict) -> str:
