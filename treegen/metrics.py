@@ -11,7 +11,7 @@ import numpy as np
 
 from treegen import plant
 
-DEADBAND = 0.15  # N: forces below this are "off", so their sign flips are not chatter
+DEADBAND = 0.15  # force command u (15 N on the cart): forces below this are "off", their sign flips not chatter
 STEADY_AFTER_S = 2.0  # s: the transient after a reset that the steady-state excursion leaves out
 
 
