@@ -199,3 +199,75 @@ def test_a_read_only_parent_is_refused(tmp_path):
             outputs.check_folder(ro / "out")
     finally:
         ro.chmod(0o755)
+
+
+# --- the data-loss cases of issue 10, through the real commands ---------------------------------------------------
+SAMPLE = str(ROOT / "tests" / "data" / "sample_tree.json")
+SPEC = str(ROOT / "verify" / "default.toml")
+
+
+def _files(root: Path) -> dict:
+    return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize("victim", ["victim/myproject", "victim/thesis.tex", "../work"])
+def test_verify_smt2_never_touches_a_users_path(tmp_path, monkeypatch, capsys, victim):
+    from treegen.cli import main
+
+    work = tmp_path / "work"
+    (work / "victim" / "myproject" / "src").mkdir(parents=True)
+    (work / "victim" / "myproject" / "src" / "main.c").write_text("int main(void) { return 0; }\n")
+    (work / "victim" / "myproject" / "NOTES.md").write_text("notes\n")
+    (work / "victim" / "thesis.tex").write_text("\\documentclass{article}\n")
+    monkeypatch.chdir(work)
+    before = _files(tmp_path)
+    assert main(["verify", SAMPLE, "--spec", SPEC, "--no-teacher", "--smt2", victim]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("treegen: error: --smt2") and len(err.strip().splitlines()) == 1
+    assert _files(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["work"]
+
+
+def test_verify_smt2_replaces_its_own_folder(tmp_path, capsys):
+    from treegen.cli import main
+
+    smt = tmp_path / "smt"
+    for _ in range(2):
+        main(["verify", SAMPLE, "--spec", SPEC, "--no-teacher", "--smt2", str(smt)])
+        assert any(p.suffix == ".smt2" for p in smt.iterdir())
+    assert hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize("point", FOLDER_STEPS)
+def test_an_interrupted_c_export_keeps_the_old_c_and_h_together(tmp_path, monkeypatch, point):
+    from treegen.export import export
+
+    out = tmp_path / "c"
+    export(SAMPLE, "c", out, name="old_name")  # the old set: old_name.c, old_name.h
+    export(SAMPLE, "c", out)  # and the new set beside it, both owned
+    before = contents(out)
+    (out / "treegen_controller.h").write_bytes(b"/* stale */\n")  # ... then someone edits a generated file
+    monkeypatch.setattr(outputs, "_step", lambda name: (_ for _ in ()).throw(KeyboardInterrupt()) if name == point
+                        else None)
+    with pytest.raises(KeyboardInterrupt):
+        export(SAMPLE, "c", out)
+    after = contents(out)
+    assert after == {**before, "treegen_controller.h": b"/* stale */\n"} or after == before  # old, or all new
+    assert hidden(tmp_path) == []
+
+
+def test_distill_writes_tree_and_metrics_as_one_set(tmp_path, monkeypatch):
+    """The tree file and the metrics naming its sha256 are swapped in together (distill's write, without the fit)."""
+    import json as json_mod
+
+    from treegen import jsonio
+
+    tree = (ROOT / "tests" / "data" / "sample_tree.json").read_bytes()
+    out = tmp_path / "d"
+    files = {"tree.json": tree, "metrics.json": jsonio.dumps(jsonio.document("treegen.metrics", {"tree": {}}))}
+    outputs.write_folder(out, files, "treegen distill", keep_other_outputs=True)
+    monkeypatch.setattr(outputs, "_step", lambda name: (_ for _ in ()).throw(KeyboardInterrupt()) if name == "exchange"
+                        else None)
+    with pytest.raises(KeyboardInterrupt):
+        outputs.write_folder(out, {"tree.json": b"{}", "metrics.json": b"{}"}, "treegen distill")
+    assert (out / "tree.json").read_bytes() == tree
+    assert json_mod.loads((out / "metrics.json").read_text())["format"] == "treegen.metrics"
