@@ -45,8 +45,10 @@ def plain(v):
 
 
 def dumps(obj) -> bytes:
-    """The one byte form of a treegen JSON document (deterministic: same object, same bytes)."""
-    return (json.dumps(plain(obj), indent=1, sort_keys=True, allow_nan=False, ensure_ascii=True) + "\n").encode()
+    """The one byte form of a treegen JSON document (deterministic: same object, same bytes): the tree file's."""
+    from treegen.tree import canonical_json  # tree.py imports nothing of treegen, so the byte form is defined there
+
+    return canonical_json(plain(obj))
 
 
 def document(fmt: str, body: dict) -> dict:

@@ -18,8 +18,8 @@ import torch.nn.functional as F
 
 from treegen import plant
 from treegen.errors import TreegenError
+from treegen.resources import SHIPPED_TEACHER  # noqa: F401  the one home of package paths
 
-SHIPPED_TEACHER = Path(__file__).parent / "data" / "teacher"
 
 
 @dataclass
