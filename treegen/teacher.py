@@ -21,7 +21,6 @@ from treegen.errors import TreegenError
 from treegen.resources import SHIPPED_TEACHER  # noqa: F401  the one home of package paths
 
 
-
 @dataclass
 class TD3Config:
     """Hyperparameters: the paper's (lr, batch, 256-256, sigma 0.1) and CleanRL's defaults for the rest."""
