@@ -1,0 +1,111 @@
+"""The pipeline calls the typed stage functions in memory and swaps its whole folder in at the end."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from treegen import outputs, pipeline, stages
+from treegen.errors import TreegenError
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE = ROOT / "tests" / "data" / "sample_tree.json"
+
+
+@pytest.fixture
+def fake_stages(monkeypatch):
+    """Stand-ins for the long stages that write what the real ones write, small; calls are recorded."""
+    calls = []
+
+    def distill(job, log=None):
+        calls.append(("distill", job))
+        files = {"tree.json": SAMPLE.read_bytes(), "metrics.json": b'{"format": "treegen.metrics", "version": 1}\n'}
+        outputs.write_folder(job.out, files, "fake distill", keep_other_outputs=True)
+        return stages.DistillResult(job.out, job.out / "tree.json", job.out / "metrics.json", {"tree": {}})
+
+    def verify(cfg, log=print, **kw):
+        calls.append(("verify", cfg))
+        outputs.write_file(cfg.report, b'{"format": "treegen.verify-report", "version": 1}\n')
+        return stages.VerifyResult({"summary": {"bad_specs": [], "properties": 1, "seconds": 0.0, "failed": []}},
+                                   ok=not calls_fail.get("verify"))
+
+    def cosim(cfg):
+        calls.append(("cosim", cfg))
+        outputs.write_file(cfg.report, b'{"format": "treegen.cosim-report", "version": 1}\n')
+        return stages.CosimResult({}, ok=True)
+
+    def report(cfg, progress=None):
+        calls.append(("report", cfg))
+        if calls_fail.get("report"):
+            raise TreegenError("a user mistake found late")
+        outputs.write_folder(cfg.out, {"index.html": b"<html></html>\n"}, "fake report")
+        return stages.ReportResult(cfg.out / "index.html")
+
+    calls_fail: dict = {}
+    for name, fn in (("distill", distill), ("verify", verify), ("cosim", cosim), ("report", report)):
+        monkeypatch.setattr(stages, name, fn)
+    monkeypatch.setattr(pipeline, "_scenario", lambda episodes: None)
+    return calls, calls_fail
+
+
+def test_the_stages_run_in_order_on_each_others_results(tmp_path, fake_stages):
+    calls, _ = fake_stages
+    r = pipeline.run_pipeline(pipeline.PipelineConfig(out=tmp_path / "out", episodes=3), log=lambda m: None)
+    assert r.failed is None and [c[0] for c in calls] == ["distill", "verify", "cosim", "report"]
+    out = tmp_path / "out"
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [outputs.MARKER, "tree.json", "metrics.json", "export", "verify.json", "cosim.json", "report"])
+    fmu = calls[2][1].fmu
+    assert fmu.name == "treegen_controller.fmu" and fmu.parent.name == "export"  # the export's own result
+    assert calls[0][1].episodes == 3 and calls[3][1].verify_report.name == "verify.json"
+    assert [t.name for t in r.timings] == ["distill", "export py", "export c", "export fmu", "verify", "cosim",
+                                          "report"]
+    marker = json.loads((out / outputs.MARKER).read_text())
+    assert marker["entries"] == sorted(p.name for p in out.iterdir() if p.name != outputs.MARKER)
+
+
+def test_a_mistake_found_late_leaves_the_previous_run_in_place(tmp_path, fake_stages):
+    _, fail = fake_stages
+    out = tmp_path / "out"
+    pipeline.run_pipeline(pipeline.PipelineConfig(out=out), log=lambda m: None)
+    before = {str(p.relative_to(out)): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    fail["report"] = True
+    with pytest.raises(TreegenError, match="found late"):
+        pipeline.run_pipeline(pipeline.PipelineConfig(out=out), log=lambda m: None)
+    assert {str(p.relative_to(out)): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no temp folder left
+
+
+def test_a_failed_check_stops_the_pipeline_but_keeps_what_ran(tmp_path, fake_stages):
+    calls, fail = fake_stages
+    fail["verify"] = True
+    r = pipeline.run_pipeline(pipeline.PipelineConfig(out=tmp_path / "out"), log=lambda m: None)
+    assert r.failed == "verify" and [c[0] for c in calls] == ["distill", "verify"]
+    assert (tmp_path / "out" / "verify.json").is_file() and not (tmp_path / "out" / "report").exists()
+
+
+def test_pipeline_and_cli_do_not_import_each_other():
+    import ast
+
+    for a, b in (("pipeline", "cli"), ("stages", "cli"), ("stages", "pipeline")):
+        text = (ROOT / "treegen" / f"{a}.py").read_text()
+        names = {n.module for n in ast.walk(ast.parse(text)) if isinstance(n, ast.ImportFrom)}
+        names |= {al.name for n in ast.walk(ast.parse(text)) if isinstance(n, ast.Import) for al in n.names}
+        assert f"treegen.{b}" not in names, (a, b)
+
+
+@pytest.mark.slow
+def test_the_real_pipeline_runs_from_a_folder_outside_the_checkout(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    run = subprocess.run([sys.executable, "-m", "treegen.cli", "pipeline", "--out", str(tmp_path / "out"),
+                          "--episodes", "2"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=1200)
+    assert run.returncode == 0, run.stderr[-3000:]
+    for name in ("metrics.json", "verify.json", "cosim.json"):
+        doc = json.loads((tmp_path / "out" / name).read_text())
+        assert doc["format"].startswith("treegen.") and doc["version"] == 1
+    assert (tmp_path / "out" / "report" / "index.html").is_file()
