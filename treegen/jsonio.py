@@ -4,7 +4,8 @@ Writing: sorted keys, indent 1, ASCII, a final newline; numpy scalars and arrays
 a non-finite float (NaN, +-inf) becomes null, never a bare NaN. Where the non-finite value itself is the data (a
 counterexample's input), its producer writes it as exact text ("nan", "inf", "-inf" or a C99 hex float such as
 "0x1.8p+1", see verification/rounding.hex_float) before it gets here.
-Every document carries "format" ("treegen.NAME") and "version"; FORMATS lists them, `check_format` reads them.
+Every document carries "format" ("treegen.NAME") and "version"; FORMATS lists them, `check_format` reads them,
+and treegen/schemas/NAME.schema.json describes each (tests validate real outputs against them).
 """
 
 from __future__ import annotations
@@ -49,6 +50,15 @@ def dumps(obj) -> bytes:
     from treegen.tree import canonical_json  # tree.py imports nothing of treegen, so the byte form is defined there
 
     return canonical_json(plain(obj))
+
+
+def schema(fmt: str) -> dict:
+    """The JSON Schema (draft 2020-12) of one of treegen's document formats, shipped in treegen/schemas/."""
+    from treegen.resources import PACKAGE
+
+    if fmt not in FORMATS or fmt == "treegen.tree":
+        raise ValueError(f"no JSON Schema for {fmt!r} (the tree file's schema is tree.py's validating loader)")
+    return json.loads((PACKAGE / "schemas" / f"{fmt.removeprefix('treegen.')}.schema.json").read_text())
 
 
 def document(fmt: str, body: dict) -> dict:
