@@ -18,6 +18,7 @@ from test_report_support import SAMPLE_TREE, VERIFY_REPORT, make_traces, sample_
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.report import MANIFEST, build_report, dashboard, pages, plots, views
+from treegen import metrics
 from treegen.metrics import closed_loop
 from treegen.report.traces import check_traces, sign_switches_per_s
 
@@ -98,9 +99,7 @@ def test_control_effort_counts_sign_switches_per_second(traces):
         act = traces[f"{who}_act"][0]
         n = int(np.isfinite(act).sum())
         assert len(view[who]["force"]) == n
-        u = act[:n]
-        s = np.sign(u)[u != 0]
-        assert view[who]["switches_per_s"] == pytest.approx(np.count_nonzero(s[1:] != s[:-1]) / (n * 0.04))
+        assert view[who]["switches_per_s"] == metrics.sign_switches_per_s(act[:n], 0.04)  # the one count
 
 
 def test_sign_switches_on_a_known_sequence():

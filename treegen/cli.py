@@ -200,7 +200,8 @@ def _run_evaluate(a) -> int:
     from treegen.evaluate import format_table
     from treegen.stages import EvaluateConfig, evaluate
 
-    r = evaluate(EvaluateConfig(tree=a.tree, teacher=a.teacher, episodes=a.episodes, seed=a.seed, report=a.report))
+    r = evaluate(EvaluateConfig(tree=a.tree, teacher=a.teacher, episodes=a.episodes, seed=a.seed, report=a.report),
+                 log=_progress)
     print(format_table(r.metrics))
     return 0
 

@@ -184,8 +184,8 @@ class EvaluateResult:
     report: Path | None
 
 
-def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
-    """The tree and its teacher in closed loop on the same seeds, and the tree's fidelity."""
+def evaluate(cfg: EvaluateConfig, log=None) -> EvaluateResult:
+    """The tree and its teacher in closed loop on the same seeds, and the tree's fidelity; log gets progress."""
     from treegen import tree as tree_mod
     from treegen.evaluate import evaluate_tree
 
@@ -197,9 +197,14 @@ def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
     if tuple(tree.inputs) != plant.OBS_NAMES:
         raise TreegenError(f"{cfg.tree}: field 'inputs': {list(tree.inputs)} are not the pendulum's observation "
                            f"{list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
-    result = evaluate_tree(tree, _load_teacher(cfg.teacher), cfg.episodes, cfg.seed, source=str(cfg.tree))
+    teacher = _load_teacher(cfg.teacher)
+    if log:
+        log(f"evaluate: {cfg.episodes} closed-loop episodes per policy from seed {cfg.seed}, and the held-out states")
+    result = evaluate_tree(tree, teacher, cfg.episodes, cfg.seed, source=str(cfg.tree))
     if cfg.report is not None:
         outputs.write_file(cfg.report, jsonio.dumps(jsonio.document("treegen.metrics", result)))
+        if log:
+            log(f"evaluate: wrote {cfg.report}")
     return EvaluateResult(result, cfg.report)
 
 
