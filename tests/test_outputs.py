@@ -79,9 +79,20 @@ def test_the_working_folder_itself_is_refused(tmp_path, monkeypatch):
     work.mkdir()
     (work / "src.c").write_text("x")
     monkeypatch.chdir(work)
-    with pytest.raises(TreegenError, match="did not write"):
-        outputs.write_folder(Path("../work"), NEW, "test")
-    assert (work / "src.c").read_text() == "x" and visible(tmp_path) == ["work"] and hidden(tmp_path) == []
+    for target in ("../work", ".", "..", "/"):
+        with pytest.raises(TreegenError, match="working folder|root folder"):
+            outputs.write_folder(Path(target), NEW, "test")
+    (work / "src.c").unlink()  # even an empty working folder is not swapped away under the shell standing in it
+    with pytest.raises(TreegenError, match="is the working folder"):
+        outputs.write_folder(Path("."), NEW, "test")
+    assert list(work.iterdir()) == [] and visible(tmp_path) == ["work"] and hidden(tmp_path) == []
+
+
+def test_a_relative_target_inside_the_working_folder_works(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert outputs.write_folder("out", NEW, "test") == Path("out")
+    assert outputs.write_file("r.json", b'{"format": "treegen.metrics"}') == Path("r.json")
+    assert contents(tmp_path / "out") == NEW and hidden(tmp_path) == []
 
 
 @pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])

@@ -33,45 +33,57 @@ def _step(name: str) -> None:
 
 
 # --- checks made before the long work ----------------------------------------------------------------------------
+def _absolute(path: Path | str, what: str) -> Path:
+    """path made absolute without following links; the root, the working folder or a folder above it is refused."""
+    given = Path(path)
+    absolute = Path(os.path.abspath(given))
+    if not absolute.name:
+        raise TreegenError(f"{what} {given}: is the root folder")
+    cwd = Path(os.path.abspath(os.getcwd()))
+    if cwd == absolute or absolute in cwd.parents:
+        raise TreegenError(f"{what} {given}: is the working folder or holds it; choose a folder inside it or elsewhere")
+    return absolute
+
+
 def check_folder(folder: Path | str, what: str = "--out") -> Path:
     """Refuse a target folder treegen may not write: a file, foreign contents, an unwritable parent. Returns it."""
-    folder = Path(folder)
+    given = Path(folder)
+    folder = _absolute(given, what)
     remove_stale_temps(folder)  # first, so a set a killed swap had moved aside is back in place
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
-        raise TreegenError(f"{what} {folder}: exists and is not a folder")
+        raise TreegenError(f"{what} {given}: exists and is not a folder")
     if folder.is_dir():
         foreign = foreign_entries(folder)
         if foreign:
-            raise TreegenError(f"{what} {folder}: holds {_names(foreign)}, which treegen did not write; "
+            raise TreegenError(f"{what} {given}: holds {_names(foreign)}, which treegen did not write; "
                                "choose another folder or move them away (treegen replaces only its own outputs)")
-    _check_parent_writable(folder, what)
-    return folder
+    _check_parent_writable(folder, given, what)
+    return given
 
 
 def check_file(path: Path | str, what: str = "--report") -> Path:
     """Refuse a target file treegen may not write: a folder, a file that is not a treegen JSON, an unwritable parent."""
-    path = Path(path)
+    given = Path(path)
+    path = _absolute(given, what)
     if path.is_symlink() or (path.exists() and not path.is_file()):
-        raise TreegenError(f"{what} {path}: exists and is not a regular file")
+        raise TreegenError(f"{what} {given}: exists and is not a regular file")
     if path.is_file() and not is_treegen_json(path):
-        raise TreegenError(f"{what} {path}: exists and is not a JSON file treegen wrote; choose another path")
-    _check_parent_writable(path, what)
-    return path
+        raise TreegenError(f"{what} {given}: exists and is not a JSON file treegen wrote; choose another path")
+    _check_parent_writable(path, given, what)
+    return given
 
 
-def _check_parent_writable(path: Path, what: str) -> None:
+def _check_parent_writable(path: Path, given: Path, what: str) -> None:
     """Create the missing parents and prove the parent takes a new entry (a temp folder made and removed)."""
     parent = path.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
         probe = tempfile.mkdtemp(prefix=f".{path.name}{TEMP_TAG}probe-", dir=parent)
         os.rmdir(probe)
-    except FileExistsError:
-        raise TreegenError(f"{what} {path}: a parent folder is a file") from None
-    except NotADirectoryError:
-        raise TreegenError(f"{what} {path}: a parent folder is a file") from None
+    except (FileExistsError, NotADirectoryError):
+        raise TreegenError(f"{what} {given}: a parent folder is a file") from None
     except OSError as e:
-        raise TreegenError(f"{what} {path}: cannot write there ({e.strerror or e})") from None
+        raise TreegenError(f"{what} {given}: cannot write there ({e.strerror or e})") from None
 
 
 def _names(paths) -> str:
@@ -122,7 +134,8 @@ def write_folder(folder: Path | str, build: Callable[[Path], None] | dict[str, b
     keep_other_outputs: entries an earlier treegen command wrote into folder (and this set does not replace) are
     carried into the new folder (hard links), so e.g. `export --format c` keeps the .py an earlier export wrote.
     """
-    folder = check_folder(folder)
+    given = check_folder(folder)
+    folder = Path(os.path.abspath(given))
     new = Path(tempfile.mkdtemp(prefix=f".{folder.name}{TEMP_TAG}new-{os.getpid()}-", dir=folder.parent))
     try:
         (new / MARKER).write_bytes(_marker_bytes([], command))  # an unfinished set is still marked as treegen's
@@ -145,12 +158,13 @@ def write_folder(folder: Path | str, build: Callable[[Path], None] | dict[str, b
     except BaseException:
         shutil.rmtree(new, ignore_errors=True)
         raise
-    return folder
+    return given
 
 
 def write_file(path: Path | str, data: bytes, what: str = "--report") -> Path:
     """Write one file atomically (a hidden temp sibling, then a rename); replaces only a treegen JSON file."""
-    path = check_file(path, what)
+    given = check_file(path, what)
+    path = Path(os.path.abspath(given))
     remove_stale_temps(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TEMP_TAG}new-{os.getpid()}-", dir=path.parent)
     try:
@@ -163,7 +177,7 @@ def write_file(path: Path | str, data: bytes, what: str = "--report") -> Path:
         if os.path.lexists(tmp):
             os.unlink(tmp)
         raise
-    return path
+    return given
 
 
 def _write_bytes(path: Path, data: bytes) -> None:
