@@ -6,8 +6,8 @@
     report(ReportConfig) -> ReportResult                          sweep(SweepConfig) -> SweepResult
 
 Every function checks its settings and that its outputs can be written before the long work starts (a mistake is a
-TreegenError), and writes each output set through treegen.outputs. Heavy imports (torch, sklearn, z3, fmpy) happen
-inside the function that needs them, so importing this module is cheap.
+TreegenError), and writes each output set through treegen.outputs. Heavy imports (torch, sklearn, z3, fmpy, MuJoCo)
+happen inside the function that needs them, so importing this module is cheap.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from treegen import jsonio, outputs, plant, resources
+from treegen import jsonio, outputs, resources
 from treegen.errors import TreegenError
 
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence and gymnasium take seeds in [0, 2^32)
@@ -50,7 +50,7 @@ def check_finite(value, what: str, low: float | None = None, strict: bool = Fals
 
 
 def _load_teacher(path):
-    """The teacher at path (default: shipped), its folder checked first; robust's load_teacher where it exists."""
+    """The teacher at path (default: shipped), its folder checked first; teacher.load_teacher (any kind) if present."""
     folder = resources.teacher_dir(path)
     from treegen import teacher as teacher_mod
 
@@ -186,6 +186,7 @@ class EvaluateResult:
 
 def evaluate(cfg: EvaluateConfig, log=None) -> EvaluateResult:
     """The tree and its teacher in closed loop on the same seeds, and the tree's fidelity; log gets progress."""
+    from treegen import plant
     from treegen import tree as tree_mod
     from treegen.evaluate import evaluate_tree
 
