@@ -1,4 +1,5 @@
-"""The treegen command: one subcommand per stage; it parses, calls the stage, prints. No logic of its own.
+"""The treegen command: one subcommand per stage; it maps flags to the stage's config (treegen.stages), calls it,
+prints its result. No logic of its own; the only module that sees an argparse Namespace.
 
 Each stage's block below is owned by that stage; heavy imports happen inside the handlers so --help is fast.
 """
@@ -6,7 +7,6 @@ Each stage's block below is owned by that stage; heavy imports happen inside the
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import signal
@@ -82,7 +82,9 @@ def _float_list(text: str, option: str) -> tuple[float, ...]:
 
 
 def _print_json(obj) -> None:
-    print(json.dumps(obj, indent=1, sort_keys=True))
+    from treegen import jsonio
+
+    sys.stdout.write(jsonio.dumps(obj).decode())  # the one JSON policy, on stdout too: no bare NaN
 
 
 def _progress(message: str) -> None:
