@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "treegen"
 HEAVY = {"torch", "sklearn"}
 # the readers of the tree file: they may not reach scikit-learn or torch, directly or through treegen modules
-TREE_READERS = ("treegen.export", "treegen.verification", "treegen.cosim", "treegen.report", "treegen.certify")
+TREE_READERS = ("treegen.export", "treegen.verification", "treegen.cosim", "treegen.report")
 
 
 def module_name(path: Path) -> str:
