@@ -17,6 +17,7 @@ from pathlib import Path
 from treegen.errors import TreegenError
 
 MAX_READ_BYTES = 64 << 20
+SCHEMAS = Path(__file__).resolve().parent / "schemas"  # package data, in a checkout and a wheel alike
 
 # format -> the version this treegen writes; readers accept these versions
 FORMATS = {
@@ -54,11 +55,9 @@ def dumps(obj) -> bytes:
 
 def schema(fmt: str) -> dict:
     """The JSON Schema (draft 2020-12) of one of treegen's document formats, shipped in treegen/schemas/."""
-    from treegen.resources import PACKAGE
-
     if fmt not in FORMATS or fmt == "treegen.tree":
         raise ValueError(f"no JSON Schema for {fmt!r} (the tree file's schema is tree.py's validating loader)")
-    return json.loads((PACKAGE / "schemas" / f"{fmt.removeprefix('treegen.')}.schema.json").read_text())
+    return json.loads((SCHEMAS / f"{fmt.removeprefix('treegen.')}.schema.json").read_text())
 
 
 def document(fmt: str, body: dict) -> dict:
