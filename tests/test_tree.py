@@ -136,7 +136,7 @@ def _mutations():
     first_internal = 0
     return [
         ("missing field", m(lambda d: d.pop("nodes")), "field 'nodes': missing"),
-        ("wrong version", m(lambda d: d.update(version=2)), "field 'version'"),
+        ("wrong version", m(lambda d: d.update(version=3)), "field 'version'"),
         ("wrong type", m(lambda d: d["nodes"][first_internal].update(threshold="0.1")), "nodes[0].threshold"),
         ("bool as int", m(lambda d: d["nodes"][first_internal].update(left=True)), "nodes[0].left"),
         ("cycle", m(lambda d: d["nodes"][first_internal].update(right=0)), "reached twice"),
@@ -205,3 +205,176 @@ def test_wrong_state_shape():
     t = tree.load(DATA)
     with pytest.raises(ValueError, match="4 entries"):
         t.predict(np.zeros((2, 3)))
+
+
+# --- version 2: affine leaves -----------------------------------------------------------------------------------
+
+def affine_tree(base: tree.Tree, law_for=None) -> tree.Tree:
+    """base with every leaf given a law over all features (coefficients from the leaf id, so reproducible)."""
+    rng = np.random.default_rng(5)
+    nodes = []
+    for nd in base.nodes:
+        if nd.is_leaf and (law_for is None or law_for(nd)):
+            law = tuple((int(k), float(rng.normal() * 10)) for k in rng.permutation(len(base.features)))
+            nd = tree.Node(id=nd.id, value=float(rng.normal()), samples=nd.samples, law=law)
+        nodes.append(nd)
+    return tree.Tree(base.inputs, base.features, tuple(nodes), base.action_name, base.action_low, base.action_high,
+                     dict(base.provenance))
+
+
+def _reference_law(bias, law, values, low, high):
+    """The law in plain Python floats (IEEE double, each operation rounded once, never fused)."""
+    acc = bias
+    for k, c in law:
+        acc = acc + c * values[k]
+    if math.isnan(acc):
+        acc = bias
+    return low if acc < low else high if acc > high else acc
+
+
+_any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
+_finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(bias=_finite, coefs=st.lists(_finite, min_size=1, max_size=6), values=st.lists(_any_float, min_size=6,
+       max_size=6), bounds=st.tuples(_finite, _finite).filter(lambda b: b[0] < b[1]))
+def test_law_is_float64_in_order_then_nan_then_clip(bias, coefs, values, bounds):
+    """The law equals the plain-float reference bit for bit, and every answer lies within the bounds."""
+    law = tuple((j % 6, c) for j, c in enumerate(coefs))
+    node = tree.Node(id=0, value=bias, law=law)
+    got = tree.law_output(node, np.array([values]), *bounds)[0]
+    want = _reference_law(bias, law, values, *bounds)
+    assert got == want and math.copysign(1, got) == math.copysign(1, want)
+    assert bounds[0] <= got <= bounds[1]
+
+
+def test_law_nan_falls_back_to_the_clipped_bias():
+    node = tree.Node(id=0, value=5.0, law=((0, 1.0), (1, 2.0)))
+    v = np.array([[np.nan, 0.0], [np.inf, -np.inf], [0.0, np.inf], [1e308, 1e308], [0.0, 1.0]])
+    out = tree.law_output(node, v, -3.0, 3.0)
+    assert out.tolist() == [3.0, 3.0, 3.0, 3.0, 3.0]
+    node = tree.Node(id=0, value=0.5, law=((0, 0.0),))
+    assert tree.law_output(node, np.array([[np.inf], [-1.0]]), -3.0, 3.0).tolist() == [0.5, 0.5]  # 0 * inf is NaN
+
+
+def test_law_lands_exactly_on_a_bound():
+    node = tree.Node(id=0, value=1.0, law=((0, 2.0),))
+    out = tree.law_output(node, np.array([[1.0], [-2.0], [math.nextafter(1.0, 2)], [-0.5]]), -3.0, 3.0)
+    assert out.tolist() == [3.0, -3.0, 3.0, 0.0]
+    assert math.copysign(1, tree.law_output(tree.Node(0, value=-0.0, law=((0, 1.0),)), np.array([[-0.0]]), -3, 3)[0]) < 0
+
+
+@pytest.fixture(scope="module")
+def affine():
+    return affine_tree(tree.load(DATA))
+
+
+def test_predict_apply_decision_path_apply_the_law(affine):
+    rng = np.random.default_rng(2)
+    states = np.concatenate([rng.normal(size=(3000, 4)) * [0.5, 0.1, 0.5, 0.8],
+                             [[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [1e300, 1e300, -1e300, 1e300]]])
+    leaves = affine.apply(states)
+    values = affine.feature_values(states)
+    got = affine.predict(states)
+    for s, leaf, v, g in zip(states[::7], leaves[::7], values[::7], got[::7]):
+        nd = affine.nodes[leaf]
+        assert g == _reference_law(nd.value, nd.law, v.tolist(), -3.0, 3.0) == affine.leaf_output(leaf, v)
+        path = affine.decision_path(s)
+        assert path[-1]["node"] == leaf and path[-1]["value"] == g and path[-1]["bias"] == nd.value
+        assert [(t["index"], t["coefficient"]) for t in path[-1]["law"]] == list(nd.law)
+        for t in path[-1]["law"]:
+            assert t["contribution"] == t["coefficient"] * t["feature_value"] or math.isnan(t["contribution"])
+    assert np.all((got >= -3) & (got <= 3))
+    assert len(set(got.tolist())) > 100, "the laws must make the output vary within leaves"
+    assert affine.leaf_output(leaves[0], values[:5]).shape == (5,)
+    with pytest.raises(ValueError, match="not a leaf"):
+        affine.leaf_output(0, values[0])
+
+
+def test_constant_tree_is_still_version_1_byte_identical(tmp_path):
+    raw = open(DATA, "rb").read()
+    t = tree.loads(raw)
+    assert t.version == 1 and not t.has_affine_leaves and not any(nd.is_affine for nd in t.nodes)
+    assert t.to_bytes() == raw
+    assert b'"law"' not in t.to_bytes() and b'"leaf"' not in t.to_bytes()
+
+
+def test_affine_tree_round_trips_as_version_2(tmp_path, affine):
+    tree.save(affine, tmp_path / "a.json")
+    doc = json.loads((tmp_path / "a.json").read_text())
+    assert doc["version"] == 2 and doc["semantics"]["leaf"] == tree.LEAF_RULE
+    leaf = next(n for n in doc["nodes"] if "law" in n)
+    assert set(leaf) == {"id", "samples", "value", "law"} and set(leaf["law"][0]) == {"feature", "coefficient"}
+    back = tree.load(tmp_path / "a.json")
+    assert back.nodes == affine.nodes and back.to_bytes() == affine.to_bytes() == (tmp_path / "a.json").read_bytes()
+    # a mixed tree (some constant leaves) is version 2 too; constant leaves keep their version-1 form
+    mixed = affine_tree(tree.load(DATA), law_for=lambda nd: nd.id % 2 == 0)
+    assert mixed.version == 2 and tree.loads(mixed.to_bytes()).nodes == mixed.nodes
+
+
+def _v2_doc():
+    return json.loads(affine_tree(tree.load(DATA)).to_bytes())
+
+
+def _law_mutations():
+    def m(fn):
+        d = _v2_doc()
+        fn(d)
+        return d
+
+    def leaf(d):
+        return next(n for n in d["nodes"] if "law" in n)
+
+    first = lambda d: leaf(d)["law"][0]  # noqa: E731
+    return [
+        ("coefficient not a number", m(lambda d: first(d).update(coefficient="1")), ".law[0].coefficient"),
+        ("coefficient bool", m(lambda d: first(d).update(coefficient=True)), ".law[0].coefficient"),
+        ("coefficient missing", m(lambda d: first(d).pop("coefficient")), ".law[0].coefficient': missing"),
+        ("feature out of range", m(lambda d: first(d).update(feature=5)), "index 5 is out of range 0..4"),
+        ("feature negative", m(lambda d: first(d).update(feature=-1)), ".law[0].feature"),
+        ("feature a name", m(lambda d: first(d).update(feature="x")), ".law[0].feature"),
+        ("unknown key", m(lambda d: first(d).update(input=0)), "unknown keys ['input']"),
+        ("empty law", m(lambda d: leaf(d).update(law=[])), "at least one term"),
+        ("law not a list", m(lambda d: leaf(d).update(law={})), ".law': expected list"),
+        ("law on a split", m(lambda d: d["nodes"][0].update(law=[])), "nodes[0].law"),
+        ("law in version 1", m(lambda d: d.update(version=1)), "needs tree file version 2"),
+        ("leaf semantics missing", m(lambda d: d["semantics"].pop("leaf")), "semantics.leaf"),
+        ("leaf semantics wrong", m(lambda d: d["semantics"].update(leaf="u")), "semantics.leaf"),
+        ("bias non-number", m(lambda d: leaf(d).update(value=None)), ".value"),
+    ]
+
+
+@pytest.mark.parametrize("name,doc,message", _law_mutations(), ids=[m[0] for m in _law_mutations()])
+def test_malformed_laws_name_the_field(tmp_path, name, doc, message):
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(tree.TreeFileError) as e:
+        tree.load(p)
+    assert message in str(e.value) and str(p) in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("literal", ["1e999", "-1e999"])
+def test_non_finite_coefficient_is_refused(tmp_path, literal):
+    d = _v2_doc()
+    leaf = next(n for n in d["nodes"] if "law" in n)
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(d).replace(json.dumps(leaf["law"][0]["coefficient"]), literal, 1))
+    with pytest.raises(tree.TreeFileError, match=r"law\[0\].coefficient': must be finite"):
+        tree.load(p)
+
+
+def test_affine_bias_may_lie_outside_the_bounds(tmp_path):
+    """A law's bias is not its answer: only a constant leaf's value must lie within the action bounds."""
+    d = _v2_doc()
+    next(n for n in d["nodes"] if "law" in n)["value"] = 40.0
+    assert tree.loads(json.dumps(d)).has_affine_leaves
+
+
+def test_law_naming_a_missing_feature_is_refused_in_code():
+    base = tree.load(DATA)
+    nodes = list(base.nodes)
+    k = next(nd.id for nd in nodes if nd.is_leaf)
+    nodes[k] = tree.Node(id=k, value=0.0, law=((9, 1.0),))
+    with pytest.raises(ValueError, match="outside 0..4"):
+        tree.Tree(base.inputs, base.features, tuple(nodes))

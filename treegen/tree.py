@@ -5,6 +5,13 @@ Semantics (scikit-learn's, written once here):
   split          NaN v goes to the node's `missing` child; otherwise left iff float32(v) <= threshold
                  (threshold a float64), which equals  v <= float32_le_bound(threshold)  in float64.
   +-inf inputs   compare as IEEE values (float32(+inf) > every threshold); inf - inf in a derived feature is NaN.
+  leaf output    a constant leaf answers its `value`. An affine leaf (version 2) answers its law
+                 u = bias + c1*f[k1] + c2*f[k2] + ...  over the float64 feature values, in float64, terms in
+                 file order, one rounding per operation, no fused multiply-add; then, last,
+                 NaN u -> clip(bias), else clip(u), with clip(y) = low if y < low, high if y > high, else y.
+                 So the answer is always within [low, high]: +-inf terms clip to a bound, and a NaN result
+                 (a NaN feature in the law, inf - inf, 0 * inf) falls back to the leaf's bias, clipped.
+Version 1 files hold constant leaves only; a tree with no affine leaf is still written as version 1.
 This module imports nothing else of treegen.
 """
 
@@ -21,9 +28,13 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "treegen.tree"
-VERSION = 1
+VERSION = 2  # the newest version read and written; a tree with no affine leaf is written as VERSION_CONSTANT
+VERSION_CONSTANT = 1
+VERSIONS = (1, 2)
 SPLIT_RULE = "float32(v) <= threshold"
 FEATURE_RULE = "float64 bias + sum(coefficient * input), terms in order, no FMA"
+LEAF_RULE = ("value, or for a leaf with a law: u = float64 bias + sum(coefficient * feature), terms in order, "
+             "no FMA; NaN u -> clip(bias), else clip(u) to [low, high]")
 MAX_NODES = 1 << 20
 MAX_DEPTH = 64
 MAX_FILE_BYTES = 64 << 20
@@ -52,12 +63,18 @@ class Node:
     left: int = -1
     right: int = -1
     missing_left: bool = False
-    value: float = 0.0  # the action, for a leaf
+    value: float = 0.0  # the action of a constant leaf; the bias of an affine leaf
     samples: int = 0
+    law: tuple[tuple[int, float], ...] = ()  # (feature index, coefficient) in evaluation order; () = constant
 
     @property
     def is_leaf(self) -> bool:
         return self.feature < 0
+
+    @property
+    def is_affine(self) -> bool:
+        """A leaf whose output is the clipped affine law value + sum(coefficient * feature)."""
+        return self.feature < 0 and bool(self.law)
 
 
 @dataclass
@@ -79,6 +96,10 @@ class Tree:
         self._mleft = np.array([nd.missing_left for nd in self.nodes], dtype=bool)
         self._value = np.array([nd.value for nd in self.nodes], dtype=np.float64)
         self._leaf = self._feat < 0
+        self._affine = [nd.id for nd in self.nodes if nd.is_affine]
+        for k in self._affine:
+            if any(not 0 <= f < len(self.features) for f, _ in self.nodes[k].law):
+                raise ValueError(f"leaf {k}: a law term names a feature outside 0..{len(self.features) - 1}")
         self._depths = _depths(self.nodes) if n else []
 
     # --- structure -------------------------------------------------------------------------
@@ -92,6 +113,15 @@ class Tree:
 
     def node_depth(self, node_id: int) -> int:
         return self._depths[node_id]
+
+    @property
+    def has_affine_leaves(self) -> bool:
+        return bool(self._affine)
+
+    @property
+    def version(self) -> int:
+        """The file version this tree is written as: 2 with an affine leaf, else 1."""
+        return VERSION if self._affine else VERSION_CONSTANT
 
     # --- semantics ------------------------------------------------------------------------------
     def check_states(self, states) -> np.ndarray:
@@ -108,13 +138,36 @@ class Tree:
         return feature_values(self.features, self.check_states(states))
 
     def predict(self, states) -> np.ndarray:
-        """The tree's action for each state (n, inputs) -> (n,); equals scikit-learn's predict on the features."""
-        return self._value[self.apply(states)]
+        """The tree's action for each state (n, inputs) -> (n,); on constant leaves scikit-learn's predict."""
+        values = self.feature_values(states)
+        leaf = self._route(values)
+        out = self._value[leaf]
+        for k in self._affine:
+            rows = leaf == k
+            if rows.any():
+                out[rows] = law_output(self.nodes[k], values[rows], self.action_low, self.action_high)
+        return out
+
+    def leaf_output(self, leaf_id: int, feature_values) -> np.ndarray | float:
+        """The output of leaf `leaf_id` given feature values (features,) -> float or (n, features) -> (n,)."""
+        nd = self.nodes[leaf_id]
+        if not nd.is_leaf:
+            raise ValueError(f"node {leaf_id} is not a leaf")
+        v = np.asarray(feature_values, dtype=np.float64)
+        rows = v[None, :] if v.ndim == 1 else v
+        if rows.ndim != 2 or rows.shape[1] != len(self.features):
+            raise ValueError(f"feature values have {len(self.features)} entries, got shape {np.shape(feature_values)}")
+        out = law_output(nd, rows, self.action_low, self.action_high) if nd.is_affine \
+            else np.full(len(rows), nd.value, dtype=np.float64)
+        return float(out[0]) if v.ndim == 1 else out
 
     def apply(self, states) -> np.ndarray:
         """The leaf id each state lands in."""
+        return self._route(self.feature_values(states))
+
+    def _route(self, values: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):
-            f32 = self.feature_values(states).astype(np.float32)
+            f32 = values.astype(np.float32)
         node = np.zeros(len(f32), dtype=np.int64)
         rows = np.arange(len(f32))
         for _ in range(self.depth):
@@ -145,23 +198,35 @@ class Tree:
             path.append({"node": nd.id, "feature": self.features[nd.feature].name, "value": v,
                          "threshold": nd.threshold, "branch": "left" if left else "right", "test": why})
             nd = self.nodes[nd.left if left else nd.right]
-        path.append({"node": nd.id, "leaf": True, "value": nd.value})
+        leaf = {"node": nd.id, "leaf": True, "value": float(self.leaf_output(nd.id, values))}
+        if nd.is_affine:  # the law's terms as evaluated: each term's contribution coefficient * feature value
+            leaf["bias"] = nd.value
+            leaf["law"] = [{"feature": self.features[k].name, "index": k, "coefficient": c,
+                            "feature_value": float(values[k]), "contribution": _product(c, float(values[k]))}
+                           for k, c in nd.law]
+        path.append(leaf)
         return path
 
     # --- file -----------------------------------------------------------------------------
     def to_dict(self) -> dict:
         nodes = []
         for nd in self.nodes:
-            if nd.is_leaf:
+            if nd.is_affine:
+                nodes.append({"id": nd.id, "samples": nd.samples, "value": nd.value,
+                              "law": [{"feature": int(k), "coefficient": float(c)} for k, c in nd.law]})
+            elif nd.is_leaf:
                 nodes.append({"id": nd.id, "samples": nd.samples, "value": nd.value})
             else:
                 nodes.append({"id": nd.id, "feature": nd.feature, "threshold": nd.threshold, "left": nd.left,
                               "right": nd.right, "missing": "left" if nd.missing_left else "right",
                               "samples": nd.samples})
+        semantics = {"feature": FEATURE_RULE, "split": SPLIT_RULE}
+        if self._affine:
+            semantics["leaf"] = LEAF_RULE
         return {
             "format": FORMAT,
-            "version": VERSION,
-            "semantics": {"feature": FEATURE_RULE, "split": SPLIT_RULE},
+            "version": self.version,
+            "semantics": semantics,
             "inputs": list(self.inputs),
             "features": [{"name": f.name, "bias": f.bias,
                           "terms": [{"input": self.inputs[i], "coefficient": c} for i, c in f.terms]}
@@ -207,6 +272,26 @@ def feature_values(features, states: np.ndarray) -> np.ndarray:
                 acc = acc + c * states[:, i]
             out[:, k] = acc
     return out
+
+
+def law_output(node: Node, values: np.ndarray, low: float, high: float) -> np.ndarray:
+    """An affine leaf's output for feature rows (n, features): the law in float64, in order, then NaN and clip."""
+    acc = np.full(len(values), node.value, dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for k, c in node.law:
+            acc = acc + c * values[:, k]  # two numpy ufuncs: each rounds once, never fused
+    return clip_action(acc, node.value, low, high)
+
+
+def clip_action(u: np.ndarray, bias: float, low: float, high: float) -> np.ndarray:
+    """The law's last step: NaN -> clip(bias); below low -> low; above high -> high; otherwise u itself."""
+    fallback = low if bias < low else high if bias > high else bias
+    return np.where(np.isnan(u), fallback, np.where(u < low, low, np.where(u > high, high, u)))
+
+
+def _product(c: float, v: float) -> float:
+    with np.errstate(invalid="ignore", over="ignore"):
+        return float(np.float64(c) * np.float64(v))
 
 
 def canonical_json(obj) -> bytes:
@@ -319,13 +404,15 @@ def from_dict(obj, source: str = "<tree>") -> Tree:
     if r.get(obj, "format", str, "") != FORMAT:
         r.fail("format", f"expected {FORMAT!r}, got {obj['format']!r}")
     version = r.get(obj, "version", int, "")
-    if version != VERSION:
-        r.fail("version", f"this treegen reads version {VERSION}, got {version}")
+    if version not in VERSIONS:
+        r.fail("version", f"this treegen reads versions {', '.join(map(str, VERSIONS))}, got {version}")
     sem = r.get(obj, "semantics", dict, "")
     if r.get(sem, "split", str, "semantics") != SPLIT_RULE:
         r.fail("semantics.split", f"expected {SPLIT_RULE!r}")
     if r.get(sem, "feature", str, "semantics") != FEATURE_RULE:
         r.fail("semantics.feature", f"expected {FEATURE_RULE!r}")
+    if version >= 2 and r.get(sem, "leaf", str, "semantics") != LEAF_RULE:
+        r.fail("semantics.leaf", f"expected {LEAF_RULE!r}")
 
     inputs = r.get(obj, "inputs", list, "")
     if not inputs:
@@ -377,10 +464,13 @@ def from_dict(obj, source: str = "<tree>") -> Tree:
             if extra:
                 r.fail(w, f"a leaf has 'value' and must not have {sorted(extra)}")
             value = r.get(nd, "value", float, w)
-            if not low <= value <= high:
+            law = _read_law(nd, r, w, version, len(features)) if "law" in nd else ()
+            if not law and not low <= value <= high:
                 r.fail(f"{w}.value", f"{value} is outside the action bounds [{low}, {high}]")
-            nodes.append(Node(id=k, value=value, samples=samples))
+            nodes.append(Node(id=k, value=value, samples=samples, law=law))
             continue
+        if "law" in nd:
+            r.fail(f"{w}.law", "only a leaf (a node with 'value') has a law")
         feat = r.get(nd, "feature", int, w)
         if not 0 <= feat < len(features):
             r.fail(f"{w}.feature", f"index {feat} is out of range 0..{len(features) - 1}")
@@ -397,6 +487,25 @@ def from_dict(obj, source: str = "<tree>") -> Tree:
     _check_shape(nodes, r)
     provenance = r.get(obj, "provenance", dict, "") if "provenance" in obj else {}
     return Tree(tuple(inputs), tuple(features), tuple(nodes), a_name, low, high, provenance)
+
+
+def _read_law(nd: dict, r: _Reader, w: str, version: int, n_features: int) -> tuple[tuple[int, float], ...]:
+    """An affine leaf's law: (feature index, finite coefficient) pairs, at least one."""
+    if version < 2:
+        r.fail(f"{w}.law", f"an affine leaf needs tree file version 2, the file says version {version}")
+    raw = r.get(nd, "law", list, w)
+    if not raw:
+        r.fail(f"{w}.law", "an affine law needs at least one term (a constant leaf has no 'law')")
+    law = []
+    for j, term in enumerate(raw):
+        where = f"{w}.law[{j}]"
+        if isinstance(term, dict) and set(term) - {"feature", "coefficient"}:
+            r.fail(where, f"unknown keys {sorted(set(term) - {'feature', 'coefficient'})}")
+        k = r.get(term, "feature", int, where)
+        if not 0 <= k < n_features:
+            r.fail(f"{where}.feature", f"index {k} is out of range 0..{n_features - 1}")
+        law.append((k, r.get(term, "coefficient", float, where)))
+    return tuple(law)
 
 
 def _check_shape(nodes, r: _Reader) -> None:
