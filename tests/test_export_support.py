@@ -82,15 +82,22 @@ def load_python(path: Path, module_name: str = "exported_controller"):
     return module
 
 
+def clang() -> str:
+    cc = shutil.which("clang")
+    if cc is None:
+        pytest.skip("clang is not installed (apt-get install clang; .ci/run installs it): the clang rows need it")
+    return cc
+
+
 class CBatch:
     """A shared object built from an exported .c and the batch harness, called through ctypes."""
 
-    def __init__(self, c_file: Path, tree: tree_mod.Tree, workdir: Path, flags: list[str], tag: str):
+    def __init__(self, c_file: Path, tree: tree_mod.Tree, workdir: Path, flags: list[str], tag: str, cc=None):
         name = c_file.stem
         harness = workdir / f"harness_{tag}.c"
         harness.write_text(BATCH_HARNESS)
         so = workdir / f"batch_{tag}.so"
-        cmd = [c_compiler(), *flags, "-fPIC", "-shared", f"-I{c_file.parent}",
+        cmd = [cc or c_compiler(), *flags, "-fPIC", "-shared", f"-I{c_file.parent}",
                f'-DCONTROLLER_HEADER="{name}.h"', f"-DPREFIX={name}", f"-DN_INPUTS={len(tree.inputs)}",
                f"-DMAX_PATH={tree.depth + 1}", str(c_file), str(harness), "-o", str(so)]
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -99,6 +106,8 @@ class CBatch:
         self.lib.batch_act.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
         self.lib.batch_leaf.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
         self.lib.batch_leaf.restype = ctypes.c_long
+        self.self_test = getattr(self.lib, f"{name}_self_test")
+        self.self_test.restype = ctypes.c_int
         self.n_inputs = len(tree.inputs)
 
     def act(self, states: np.ndarray) -> np.ndarray:
@@ -227,3 +236,126 @@ def same(a, b) -> np.ndarray:
     """Element-wise equal, NaN equal to NaN."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return (a == b) | (np.isnan(a) & np.isnan(b))
+
+
+# --- affine-leaf trees ----------------------------------------------------------------------------------------
+ADJUSTED_INPUT = 2  # x_dot: never split on in affine_fixture_tree, so moving it keeps a state in its leaf
+
+
+def affine_fixture_tree(rng, depth: int = 3):
+    """A small affine-leaf tree fitted here: scikit-learn's partition (x_dot held constant in training, so no
+    node splits on it; NaN in training, so both missing sides occur), then a least-squares law per leaf over
+    every feature. One leaf stays constant, and one law has coefficients of exactly 1, -1 and 0.
+    Returns (tree, the scikit-learn model whose partition it has)."""
+    from sklearn.tree import DecisionTreeRegressor
+
+    from treegen.features import build
+    from treegen.sklearn_reader import tree_from_sklearn
+
+    features = build("pole_urgency")
+    states = random_states(rng, 8000)
+    x = tree_mod.feature_values(features, states)
+    y = np.clip(20.0 * x[:, 4] + 4.0 * np.abs(states[:, 0]) - 2.0 * (states[:, 3] > 0.2) + 0.5 * states[:, 2],
+                -3.0, 3.0)
+    train = x.copy()
+    train[:, ADJUSTED_INPUT] = 0.0
+    train[rng.random(train.shape) < 0.03] = np.nan
+    train[:, ADJUSTED_INPUT] = 0.0
+    model = DecisionTreeRegressor(max_depth=depth, random_state=0).fit(train, y)
+    base = tree_from_sklearn(model, features, provenance={"source": "affine fixture"})
+    leaf_of = model.apply(np.nan_to_num(train))
+    nodes, leaves = list(base.nodes), [nd.id for nd in base.leaves]
+    for n, k in enumerate(leaves):
+        rows = leaf_of == k
+        if n == len(leaves) - 1 or rows.sum() < 10:
+            continue  # the last leaf stays constant: a mixed tree
+        a = np.column_stack([np.ones(rows.sum()), x[rows]])
+        coef = np.linalg.lstsq(a, y[rows], rcond=None)[0]
+        law = [(j, float(c)) for j, c in enumerate(coef[1:])]
+        if n == 0:
+            law = [(1, 1.0), (3, -1.0), (0, 0.0), (ADJUSTED_INPUT, 2.5), (4, float(coef[5]))]
+        law.sort(key=lambda t: (t[0] * 7 + n) % 5)  # terms not in feature order: the file's order counts
+        nodes[k] = tree_mod.Node(id=k, value=float(coef[0]), samples=nodes[k].samples, law=tuple(law))
+    return tree_mod.Tree(base.inputs, base.features, tuple(nodes), base.action_name, base.action_low,
+                         base.action_high, dict(base.provenance)), model
+
+
+def _law_of(tree: tree_mod.Tree, leaf: int, row: np.ndarray) -> float:
+    nd = tree.nodes[leaf]
+    v = tree.feature_values(row[None, :])[0]
+    acc = nd.value
+    for k, c in nd.law:
+        acc = acc + c * float(v[k])
+    return acc
+
+
+def clip_bound_states(tree: tree_mod.Tree, rng, per_leaf: int = 6) -> np.ndarray:
+    """For every affine leaf whose law moves with x_dot: states in that leaf whose unclipped law equals a bound
+    exactly, and one float64 step of x_dot either side of it."""
+    rows = []
+    pool = base_states(tree, rng, 20_000)
+    leaves = tree.apply(pool)
+    for nd in tree.leaves:
+        c = dict(nd.law).get(ADJUSTED_INPUT, 0.0)
+        if c == 0.0:
+            continue
+        for s in pool[leaves == nd.id][:per_leaf]:
+            for bound in (tree.action_low, tree.action_high):
+                s = s.copy()
+                rest = _law_of(tree, nd.id, np.where(np.arange(len(s)) == ADJUSTED_INPUT, 0.0, s))
+                s[ADJUSTED_INPUT] = (bound - rest) / c
+                for _ in range(64):
+                    got = _law_of(tree, nd.id, s)
+                    if got == bound:
+                        break
+                    s[ADJUSTED_INPUT] = math.nextafter(s[ADJUSTED_INPUT], math.inf if (got < bound) == (c > 0) else -math.inf)
+                if _law_of(tree, nd.id, s) != bound:
+                    continue
+                for step in (0, math.inf, -math.inf):
+                    r = s.copy()
+                    if step:
+                        r[ADJUSTED_INPUT] = math.nextafter(r[ADJUSTED_INPUT], step)
+                    rows.append(r)
+    return np.array(rows).reshape(-1, len(tree.inputs))
+
+
+def large_product_states(tree: tree_mod.Tree, rng, n: int = 400) -> np.ndarray:
+    """x_dot large (products up to and past overflow), and x_dot chosen so that its product cancels the rest of
+    the law to a tiny result (where one extra rounding, or none, shows most)."""
+    rows = []
+    base = base_states(tree, rng, n)
+    for e in (8, 30, 100, 200, 300, 307, 308):
+        s = base.copy()
+        s[:, ADJUSTED_INPUT] = rng.choice([-1.0, 1.0], size=n) * 10.0 ** e * rng.uniform(1, 1.7, size=n)
+        rows.append(s)
+    leaves = tree.apply(base)
+    for s, leaf in zip(base, leaves):
+        nd = tree.nodes[leaf]
+        c = dict(nd.law).get(ADJUSTED_INPUT, 0.0)
+        if c == 0.0:
+            continue
+        s = s.copy()
+        s[[0, 1, 3]] *= 1e6  # large terms elsewhere too: the cancellation is between big products
+        rest = _law_of(tree, leaf, np.where(np.arange(len(s)) == ADJUSTED_INPUT, 0.0, s))
+        s[ADJUSTED_INPUT] = -rest / c
+        rows.append(s[None, :])
+    return np.concatenate(rows)
+
+
+def law_fma_sensitive(tree: tree_mod.Tree, states: np.ndarray) -> np.ndarray:
+    """The states whose law a fused multiply-add (any term) would change: the exact-rational reference differs."""
+    out = []
+    leaves = tree.apply(states)
+    values = tree.feature_values(states)
+    for s, leaf, v in zip(states, leaves, values):
+        nd = tree.nodes[leaf]
+        if not nd.is_affine or not np.all(np.isfinite(v)):
+            continue
+        acc = nd.value
+        for k, c in nd.law:
+            fused = float(Fraction(acc) + Fraction(c) * Fraction(float(v[k])))
+            if fused != acc + c * float(v[k]):
+                out.append(s)
+                break
+            acc = acc + c * float(v[k])
+    return np.array(out).reshape(-1, states.shape[1])

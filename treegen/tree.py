@@ -161,6 +161,15 @@ class Tree:
             else np.full(len(rows), nd.value, dtype=np.float64)
         return float(out[0]) if v.ndim == 1 else out
 
+    def leaf_formula(self, leaf_id: int, number=repr) -> str:
+        """A leaf's output as text: `0.93` for a constant, `clip(b + c1 * f1 + ..., low, high)` for a law."""
+        nd = self.nodes[leaf_id]
+        if not nd.is_affine:
+            return number(nd.value)
+        terms = "".join(f" {'-' if math.copysign(1.0, c) < 0 else '+'} {number(abs(c))} * {self.features[k].name}"
+                        for k, c in nd.law)
+        return f"clip({number(nd.value)}{terms}, {number(self.action_low)}, {number(self.action_high)})"
+
     def apply(self, states) -> np.ndarray:
         """The leaf id each state lands in."""
         return self._route(self.feature_values(states))

@@ -24,6 +24,7 @@ C_KEYWORDS = frozenset("""
 # Names the generated code itself uses as locals, parameters or module globals.
 GENERATED_NAMES = frozenset("""
     obs act explain feature_values path nodes n node values value left right bound threshold missing_left
+    clip rounded law nan_value product
     float int len map range tuple list dict str bool isinstance None True False
     TREE_SHA256 TREEGEN_VERSION INPUTS FEATURES ACTION ACTION_LOW ACTION_HIGH
 """.split())

@@ -6,16 +6,29 @@ treegen.verification.translation). NaN is routed without an extra test: `v <= bo
 `not v > bound` sends NaN left, so each node uses the form whose NaN branch is the node's `missing` side.
 Every bound is finite (float32_le_bound maps finite thresholds to finite float64s), so a threshold beyond
 the float32 range is folded into a finite bound and no `inf` literal is ever printed.
+
+An affine leaf's law is emitted as the tree file states it: the bias, then each term `+ c * feature` (or
+`- |c| * feature`, the same IEEE value) left to right, the bias always printed (so even the sign of a zero
+result is the file's), then `clip(law, nan_value)` with nan_value = the bias clipped to the bounds. In C every
+product (in a feature or a law) is wrapped in `rounded(...)`, which the template defines so no compiler can
+fuse it into the following add.
 """
 
 from __future__ import annotations
 
 import math
+import struct
+from fractions import Fraction
+
+import numpy as np
 
 from treegen import __version__
 from treegen.errors import TreegenError
 from treegen.export.formatting import identifier, number
-from treegen.tree import Tree, float32_le_bound
+from treegen.tree import Node, Tree, clip_action, float32_le_bound
+
+PROBE_POOL = 4096  # deterministic states the self-test's probes are picked from
+PROBES_PER_KIND = 8
 
 
 def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
@@ -29,7 +42,8 @@ def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
     for k, f in enumerate(tree.features):
         identifier(f.name, f"{source}: field 'features[{k}].name'", macros)
 
-    used_features = sorted({nd.feature for nd in tree.nodes if not nd.is_leaf})
+    used_features = sorted({nd.feature for nd in tree.nodes if not nd.is_leaf}
+                           | {k for nd in tree.nodes for k, _ in nd.law})
     feature_vars = _feature_variables(tree, inputs)
     features = []
     for k, f in enumerate(tree.features):
@@ -45,7 +59,8 @@ def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
     nodes = []
     for nd in tree.nodes:
         if nd.is_leaf:
-            nodes.append({"id": nd.id, "leaf": True, "value": number(nd.value), "samples": nd.samples})
+            nodes.append({"id": nd.id, "leaf": True, "value": number(nd.value), "samples": nd.samples,
+                          **_law(tree, nd, feature_vars)})
         else:
             nodes.append({"id": nd.id, "leaf": False, "feature": nd.feature, "feature_name": tree.features[nd.feature].name,
                           "var": feature_vars[nd.feature], "threshold": number(nd.threshold),
@@ -69,7 +84,100 @@ def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
         "max_path": tree.depth + 1,
         "steps": _steps(tree, nodes),
         "action": {"name": tree.action_name, "low": number(tree.action_low), "high": number(tree.action_high)},
+        "any_affine": tree.has_affine_leaves,
+        "probes": probes(tree),
+        "any_product": any(t["coef"] is not None for f in features if f["used"] for t in f["terms"])
+                       or any(t["coef"] is not None for n in nodes if n["leaf"] for t in n["law"]),
     }
+
+
+def probes(tree: Tree) -> list[dict]:
+    """Observations the C self-test runs, with the tree file's answers: NaN and +-inf in each input and in all;
+    NaN where the answer depends on a node's missing side; states where a fused multiply-add would change a law.
+    Each input is given as its IEEE bit pattern (so NaN and inf need no library macro). Deterministic."""
+    n = len(tree.inputs)
+    rows, what = [], []
+
+    def add(s, label):
+        rows.append(np.asarray(s, dtype=np.float64))
+        what.append(label)
+
+    for i, name in enumerate(tree.inputs):
+        for v, label in ((math.nan, "NaN"), (math.inf, "+inf"), (-math.inf, "-inf")):
+            s = np.zeros(n)
+            s[i] = v
+            add(s, f"{name} = {label}")
+    for v, label in ((math.nan, "NaN"), (math.inf, "+inf"), (-math.inf, "-inf")):
+        add(np.full(n, v), f"every input {label}")
+    pool = _probe_pool(tree)
+    flipped = Tree(tree.inputs, tree.features, tuple(_flip_missing(nd) for nd in tree.nodes), tree.action_name,
+                   tree.action_low, tree.action_high)
+    for i, name in enumerate(tree.inputs):
+        s = pool.copy()
+        s[:, i] = math.nan
+        for r in np.flatnonzero(flipped.predict(s) != tree.predict(s))[:PROBES_PER_KIND // 2]:
+            add(s[r], f"{name} = NaN, where the missing sides decide")
+    for r in _fused_law_rows(tree, pool)[:PROBES_PER_KIND]:
+        add(pool[r], "a law that a fused multiply-add would change")
+    answers = tree.predict(np.array(rows))
+    return [{"bits": [f"0x{struct.unpack('<Q', struct.pack('<d', float(v)))[0]:016x}ULL" for v in row],
+             "answer": number(a), "what": label} for row, a, label in zip(rows, answers, what)]
+
+
+def _probe_pool(tree: Tree) -> np.ndarray:
+    """Seeded normal states, each input scaled by the largest threshold tested on it alone (1 if none)."""
+    spread = {}
+    for nd in tree.nodes:
+        f = None if nd.is_leaf else tree.features[nd.feature]
+        if f is not None and len(f.terms) == 1 and f.bias == 0.0:
+            i, c = f.terms[0]
+            spread[i] = min(max(spread.get(i, 0.0), abs(nd.threshold / c) * 2.0), 1e300)
+    scale = np.array([spread.get(i) or 1.0 for i in range(len(tree.inputs))])
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.random.default_rng(0).normal(size=(PROBE_POOL, len(tree.inputs))) * scale
+
+
+def _flip_missing(nd: Node) -> Node:
+    if nd.is_leaf:
+        return nd
+    return Node(id=nd.id, feature=nd.feature, threshold=nd.threshold, left=nd.left, right=nd.right,
+                missing_left=not nd.missing_left, samples=nd.samples)
+
+
+def _fused_law_rows(tree: Tree, pool: np.ndarray) -> list[int]:
+    """Rows of pool in an affine leaf whose answer changes when every law term is fused (exact a*b + c, rounded)."""
+    if not tree.has_affine_leaves:
+        return []
+    leaves, values, out = tree.apply(pool), tree.feature_values(pool), []
+    for r in range(min(len(pool), 1024)):
+        nd = tree.nodes[leaves[r]]
+        if not nd.is_affine or not np.all(np.isfinite(values[r])):
+            continue
+        acc = nd.value
+        for k, c in nd.law:
+            acc = float(Fraction(acc) + Fraction(c) * Fraction(float(values[r, k])))
+        fused = clip_action(np.array([acc]), nd.value, tree.action_low, tree.action_high)[0]
+        if fused != tree.leaf_output(nd.id, values[r]):
+            out.append(r)
+    return out
+
+
+def _law(tree: Tree, nd, feature_vars: list[str]) -> dict:
+    """A leaf's law for the templates: affine, bias, terms (op, coef magnitude or None for 1, var), the NaN
+    answer, the readable formula, and the law exactly as the file states it (feature index, coefficient)."""
+    if not nd.is_affine:
+        return {"affine": False, "law": [], "formula": number(nd.value)}
+    terms = []
+    for k, c in nd.law:
+        negative = math.copysign(1.0, c) < 0.0
+        magnitude = -c if negative else c
+        terms.append({"op": "-" if negative else "+", "coef": None if magnitude == 1.0 else number(magnitude),
+                      "var": feature_vars[k], "feature": k, "feature_name": tree.features[k].name,
+                      "coefficient": number(c)})
+    low, high = tree.action_low, tree.action_high
+    nan_value = low if nd.value < low else high if nd.value > high else nd.value
+    return {"affine": True, "law": terms, "bias": number(nd.value), "nan_value": number(nan_value),
+            "formula": tree.leaf_formula(nd.id, number)}
 
 
 def _clash(source: str, field: str, name: str) -> TreegenError:
