@@ -151,8 +151,10 @@ def test_python_explain_follows_the_tree_module(fitted, cases):
         assert mine[-1]["value"] == module.act(s) == ref[-1]["value"]
         assert mine[-1].get("bias") == ref[-1].get("bias")
         terms = ("feature", "coefficient", "contribution")
-        assert [[repr(t[k]) for k in terms] for t in mine[-1].get("law", [])] == \
-               [[repr(t[k]) for k in terms] for t in ref[-1].get("law", [])]  # repr: NaN equals NaN, -0 != 0
+        mine_law, ref_law = mine[-1].get("law", []), ref[-1].get("law", [])
+        assert [t["feature"] for t in mine_law] == [t["feature"] for t in ref_law]
+        for k in ("coefficient", "feature_value", "contribution"):  # an input -0.0 may read as +0.0 in the file's
+            assert same([t[k] for t in mine_law], [t[k] for t in ref_law]).all()  # 0.0 + 1.0 * x: == is the test
 
 
 # name: (compiler, flags, needs an x86-64 CPU with FMA). The gnu/fma rows let the compiler fuse wherever the
