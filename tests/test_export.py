@@ -197,21 +197,31 @@ def test_c_export_compiles_clean_with_every_warning(tmp_path, level):
 
 
 def test_c_export_calls_nothing_and_holds_no_state(tmp_path):
-    """No function call at all in the source (so no recursion, no libc), nothing undefined in the object, and no
-    writable data (built as position-independent code, where pointer tables would land in .data.rel.ro)."""
+    """Calls only to functions the file defines, none of them calling itself or a caller (so no recursion, no
+    libc), nothing undefined in the object, and no writable data (built as position-independent code, where
+    pointer tables would land in .data.rel.ro)."""
     from pycparser import c_ast, c_parser
 
     c_file = GENERATED / "c" / "treegen_controller.c"
-    pre = subprocess.run([c_compiler(), "-E", "-P", "-std=c99", f"-I{c_file.parent}", str(c_file)],
+    pre = subprocess.run([c_compiler(), "-E", "-P", "-std=c99", "-D__asm__(x)=", f"-I{c_file.parent}", str(c_file)],
                          capture_output=True, text=True, check=True).stdout
-    calls = []
+    calls: dict[str, set] = {}
 
     class Calls(c_ast.NodeVisitor):
+        def visit_FuncDef(self, node):
+            self.current = node.decl.name
+            calls[self.current] = set()
+            self.generic_visit(node)
+
         def visit_FuncCall(self, node):
-            calls.append(node.name.name)
+            calls[self.current].add(node.name.name)
 
     Calls().visit(c_parser.CParser().parse(pre))
-    assert calls == []
+    assert calls["treegen_controller_act"] <= {"rounded"}
+    assert calls["treegen_controller_self_test"] == {"treegen_controller_act"}
+    assert all(callees <= set(calls) for callees in calls.values()), calls
+    leaves = {f for f, callees in calls.items() if not callees}
+    assert all(callees <= leaves | {"treegen_controller_act"} for callees in calls.values()), "a call chain deeper than 2"
     obj = _compile_object(c_file, tmp_path, STRICT + ["-O2", "-fPIC"])
     nm = subprocess.run(["nm", "--undefined-only", str(obj)], capture_output=True, text=True)
     sections = subprocess.run(["objdump", "-h", str(obj)], capture_output=True, text=True)

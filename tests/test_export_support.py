@@ -106,8 +106,9 @@ class CBatch:
         self.lib.batch_act.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
         self.lib.batch_leaf.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p]
         self.lib.batch_leaf.restype = ctypes.c_long
-        self.self_test = getattr(self.lib, f"{name}_self_test")
-        self.self_test.restype = ctypes.c_int
+        self.self_test = getattr(self.lib, f"{name}_self_test", None)  # a hand-written source may lack it
+        if self.self_test is not None:
+            self.self_test.restype = ctypes.c_int
         self.n_inputs = len(tree.inputs)
 
     def act(self, states: np.ndarray) -> np.ndarray:

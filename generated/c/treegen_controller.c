@@ -16,10 +16,17 @@
 #if defined(__FAST_MATH__)
 #error "treegen_controller.c needs IEEE semantics (NaN routing, no reassociation): do not compile it with -ffast-math"
 #endif
-#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD != 0
+#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#error "treegen_controller.c routes NaN and +-inf inputs: do not compile it with -ffinite-math-only"
+#endif
+/* Double arithmetic without excess precision: FLT_EVAL_METHOD 0 or 1, or TS 18661-3's 16, 32, 64, which evaluate
+ * double as double (gcc reports 16 in GNU mode with AVX512-FP16); 2 (x87) and -1 (unknown) are refused. */
+#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 1 && FLT_EVAL_METHOD != 16 \
+    && FLT_EVAL_METHOD != 32 && FLT_EVAL_METHOD != 64
 #error "treegen_controller.c needs double arithmetic without excess precision (FLT_EVAL_METHOD 0), e.g. SSE2 on x86"
 #endif
-/* Pin: no fused multiply-add, whatever -ffp-contract or -march says (GCC ignores the standard pragma). */
+/* Pin: no fused multiply-add, whatever -ffp-contract or -march says (GCC ignores the standard pragma;
+ * clang's -ffp-contract=fast ignores every pragma, which rounded() below covers). */
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)
@@ -30,13 +37,29 @@
 #pragma STDC FP_CONTRACT OFF
 #endif
 
+/* A product rounded to double before it is added. clang with -ffp-contract=fast fuses a product into the next
+ * add even across statements and ignores every FP_CONTRACT pragma; the empty asm hides the product's value
+ * from the optimiser, so it cannot fuse, and emits no instruction. */
+static double rounded(double product)
+{
+#if defined(__GNUC__) && (defined(__x86_64__) || (defined(__i386__) && defined(__SSE2_MATH__)))
+    __asm__("" : "+x"(product));
+#elif defined(__GNUC__) && defined(__aarch64__)
+    __asm__("" : "+w"(product));
+#elif defined(__clang__)
+    volatile double stored = product; /* no register constraint known for this target: through memory */
+    product = stored;
+#endif
+    return product;
+}
+
 double treegen_controller_act(const double obs[TREEGEN_CONTROLLER_N_INPUTS])
 {
     const double x = obs[0];
     const double theta = obs[1];
     const double x_dot = obs[2];
     const double theta_dot = obs[3];
-    const double pole_urgency = theta + 0.2 * theta_dot; /* feature 4 pole_urgency = 0.0 + 1.0 * theta + 0.2 * theta_dot */
+    const double pole_urgency = theta + rounded(0.2 * theta_dot); /* feature 4 pole_urgency = 0.0 + 1.0 * theta + 0.2 * theta_dot */
     if (!(x > 0.23508254438638687)) { /* node 0: IF x <= 0.23508254438638687 OR x is NaN */
         if (!(pole_urgency > 0.007434439612552523)) { /* node 1: IF pole_urgency <= 0.00743443937972188 OR pole_urgency is NaN */
             if (theta <= -0.011639063712209463) { /* node 2: IF theta <= -0.011639063712209463 */
@@ -828,7 +851,7 @@ int treegen_controller_path(const double obs[TREEGEN_CONTROLLER_N_INPUTS], int n
     values[1] = theta; /* theta */
     values[2] = x_dot; /* x_dot */
     values[3] = theta_dot; /* theta_dot */
-    values[4] = theta + 0.2 * theta_dot; /* pole_urgency */
+    values[4] = theta + rounded(0.2 * theta_dot); /* pole_urgency */
     while (treegen_controller_nodes[node].feature >= 0) {
         const struct treegen_controller_node *rule = &treegen_controller_nodes[node];
         const double v = values[rule->feature];
@@ -1100,4 +1123,101 @@ const char *treegen_controller_rule(int node)
     case 254: return "leaf 254: THEN force = 0.5533897678057352";
     default: return (const char *)0;
     }
+}
+
+/* The self-test's probes: each input as its IEEE bit pattern (NaN and inf need no library macro), and the tree
+ * file's answer. */
+static const unsigned long long treegen_controller_probe_bits[31][TREEGEN_CONTROLLER_N_INPUTS] = {
+    {0x7ff8000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* x = NaN */
+    {0x7ff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* x = +inf */
+    {0xfff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* x = -inf */
+    {0x0000000000000000ULL, 0x7ff8000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* theta = NaN */
+    {0x0000000000000000ULL, 0x7ff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* theta = +inf */
+    {0x0000000000000000ULL, 0xfff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* theta = -inf */
+    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff8000000000000ULL, 0x0000000000000000ULL}, /* x_dot = NaN */
+    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff0000000000000ULL, 0x0000000000000000ULL}, /* x_dot = +inf */
+    {0x0000000000000000ULL, 0x0000000000000000ULL, 0xfff0000000000000ULL, 0x0000000000000000ULL}, /* x_dot = -inf */
+    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN */
+    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff0000000000000ULL}, /* theta_dot = +inf */
+    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0xfff0000000000000ULL}, /* theta_dot = -inf */
+    {0x7ff8000000000000ULL, 0x7ff8000000000000ULL, 0x7ff8000000000000ULL, 0x7ff8000000000000ULL}, /* every input NaN */
+    {0x7ff0000000000000ULL, 0x7ff0000000000000ULL, 0x7ff0000000000000ULL, 0x7ff0000000000000ULL}, /* every input +inf */
+    {0xfff0000000000000ULL, 0xfff0000000000000ULL, 0xfff0000000000000ULL, 0xfff0000000000000ULL}, /* every input -inf */
+    {0x7ff8000000000000ULL, 0xbf8f2160a9e258ffULL, 0x3fe60d82d75a8a6eULL, 0x3fde3a58ff84323bULL}, /* x = NaN, where the missing sides decide */
+    {0x7ff8000000000000ULL, 0x3fa54d68c3e62f07ULL, 0x3ff67391a91179ccULL, 0x40110e8f3f164473ULL}, /* x = NaN, where the missing sides decide */
+    {0x7ff8000000000000ULL, 0xbfc2a3200e544223ULL, 0xbfe57658488a4502ULL, 0x3fc7d12121888e89ULL}, /* x = NaN, where the missing sides decide */
+    {0x7ff8000000000000ULL, 0xbf99c76ddfe58868ULL, 0xbff573886aa4ece3ULL, 0xc00a604dad416403ULL}, /* x = NaN, where the missing sides decide */
+    {0x3fd01e81d20f67e7ULL, 0x7ff8000000000000ULL, 0x3fe60d82d75a8a6eULL, 0x3fde3a58ff84323bULL}, /* theta = NaN, where the missing sides decide */
+    {0xbff12b360dd291d0ULL, 0x7ff8000000000000ULL, 0x3ff67391a91179ccULL, 0x40110e8f3f164473ULL}, /* theta = NaN, where the missing sides decide */
+    {0xbff68e3491094737ULL, 0x7ff8000000000000ULL, 0xbfe57658488a4502ULL, 0x3fc7d12121888e89ULL}, /* theta = NaN, where the missing sides decide */
+    {0xc012a1445de5f193ULL, 0x7ff8000000000000ULL, 0xbff573886aa4ece3ULL, 0xc00a604dad416403ULL}, /* theta = NaN, where the missing sides decide */
+    {0xbff68e3491094737ULL, 0xbfc2a3200e544223ULL, 0x7ff8000000000000ULL, 0x3fc7d12121888e89ULL}, /* x_dot = NaN, where the missing sides decide */
+    {0xc012a1445de5f193ULL, 0xbf99c76ddfe58868ULL, 0x7ff8000000000000ULL, 0xc00a604dad416403ULL}, /* x_dot = NaN, where the missing sides decide */
+    {0xbfebf9f9589b4406ULL, 0xbfc13a9a4be6ed6fULL, 0x7ff8000000000000ULL, 0xc001dcd66e7fdef9ULL}, /* x_dot = NaN, where the missing sides decide */
+    {0xbff9c2af8d325998ULL, 0x3fbfd14325c70d58ULL, 0x7ff8000000000000ULL, 0x3fd80dded21839fcULL}, /* x_dot = NaN, where the missing sides decide */
+    {0x3fd01e81d20f67e7ULL, 0xbf8f2160a9e258ffULL, 0x3fe60d82d75a8a6eULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN, where the missing sides decide */
+    {0xbff12b360dd291d0ULL, 0x3fa54d68c3e62f07ULL, 0x3ff67391a91179ccULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN, where the missing sides decide */
+    {0xbff68e3491094737ULL, 0xbfc2a3200e544223ULL, 0xbfe57658488a4502ULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN, where the missing sides decide */
+    {0xc012a1445de5f193ULL, 0xbf99c76ddfe58868ULL, 0xbff573886aa4ece3ULL, 0x7ff8000000000000ULL} /* theta_dot = NaN, where the missing sides decide */
+};
+
+static const double treegen_controller_probe_answers[31] = {
+    -0.6554586216638382,
+    -2.9764036899280857,
+    1.9553548662286055,
+    -0.6554586216638382,
+    2.1242251614365637,
+    -2.6611509641069313,
+    -0.6554586216638382,
+    -0.6554586216638382,
+    -0.6554586216638382,
+    -0.6554586216638382,
+    2.1242251614365637,
+    -0.6554586216638382,
+    -0.6554586216638382,
+    0.5533897678057352,
+    0.9339825361967087,
+    0.21676867593761745,
+    2.1242251614365637,
+    -2.6611509641069313,
+    -1.6908070135586195,
+    -2.1902444427077836,
+    1.9553548662286055,
+    1.9553548662286055,
+    1.9553548662286055,
+    0.9339825361967087,
+    -0.08862375606344465,
+    0.9339825361967087,
+    1.7400059236903784,
+    -2.1902444427077836,
+    0.3796246088799331,
+    1.6718488136927288,
+    -0.08862375606344465
+};
+
+/* sizeof(double) must be 8 for the bit patterns above: a negative array size stops the build otherwise. */
+typedef char treegen_controller_double_is_64_bits[sizeof(double) == sizeof(unsigned long long) && sizeof(double) == 8 ? 1 : -1];
+
+int treegen_controller_self_test(void)
+{
+    int failed = 0;
+    int i, j;
+    for (i = 0; i < 31; i++) {
+        double obs[TREEGEN_CONTROLLER_N_INPUTS];
+        double got;
+        for (j = 0; j < TREEGEN_CONTROLLER_N_INPUTS; j++) {
+            /* volatile: read at run time, so the probe runs the code real inputs run, not a constant fold */
+            volatile union {
+                unsigned long long bits;
+                double value;
+            } probe;
+            probe.bits = treegen_controller_probe_bits[i][j];
+            obs[j] = probe.value;
+        }
+        got = treegen_controller_act(obs);
+        if (!(got <= treegen_controller_probe_answers[i] && got >= treegen_controller_probe_answers[i])) {
+            failed++; /* a different answer, or NaN */
+        }
+    }
+    return failed;
 }

@@ -27,6 +27,12 @@ int treegen_controller_path(const double obs[TREEGEN_CONTROLLER_N_INPUTS], int n
  * or "leaf 7: THEN force = ..."); a null pointer for an id that is not a node. */
 const char *treegen_controller_rule(int node);
 
+/* 0 when this build gives the tree file's answers on 31 probe observations (NaN and +-inf in each input,
+ * NaN where a node's missing side decides); otherwise how many differ. Call it once at
+ * start-up: a nonzero result means the compiler settings broke IEEE semantics (e.g. clang's -fno-honor-nans,
+ * which defines no macro the source could refuse). The FMU runs it in fmi2Instantiate. */
+int treegen_controller_self_test(void);
+
 #ifdef __cplusplus
 }
 #endif

@@ -561,14 +561,30 @@ def c_act_term(path: Path, inputs: list, assumptions: list | None = None) -> z3.
     if _type_names(fn.decl.type.type) != ["double"]:
         raise Unsupported(f"{where}: {fn.decl.name} must return double")
     env = {params[0].name: _Obs(inputs)}
+    if any(isinstance(n, c_ast.FuncDef) and n.decl.name == "rounded" and _is_identity(n) for n in unit.ext):
+        env[_ROUNDED] = True
     return _run(fn.body.block_items or [], env, lambda s, e: _c_stmt(s, e, where), where)
+
+
+_ROUNDED = "rounded()"  # env key (not a C identifier): the unit defines rounded(p) as `return p;` once asm is gone
+
+
+def _is_identity(fn) -> bool:
+    """A one-parameter function whose body, empty statements aside, is `return <the parameter>;`."""
+    from pycparser import c_ast
+
+    params = fn.decl.type.args.params if fn.decl.type.args else []
+    body = [s for s in (fn.body.block_items or []) if not isinstance(s, c_ast.EmptyStatement)]
+    return len(params) == 1 and len(body) == 1 and isinstance(body[0], c_ast.Return) \
+        and isinstance(body[0].expr, c_ast.ID) and body[0].expr.name == params[0].name
 
 
 def _preprocess(path: Path) -> str:
     cc = shlex.split(os.environ.get("CC", "")) or ["cc"]
     if shutil.which(cc[0]) is None:
         raise TreegenError(f"{path}: validating C needs a C preprocessor; no C compiler ({cc[0]!r}) was found")
-    cmd = [*cc, "-E", "-P", "-std=c99", f"-I{path.parent}", str(path)]
+    # rounded()'s empty asm (an optimisation barrier, no value change) is dropped: pycparser cannot read asm
+    cmd = [*cc, "-E", "-P", "-std=c99", "-D__asm__(x)=", f"-I{path.parent}", str(path)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise Unsupported(f"{path}: the C preprocessor failed:\n{proc.stderr.strip()}")
@@ -666,6 +682,9 @@ def _c_value(node, env, at):
         return op(RNE, _c_value(node.left, env, at), _c_value(node.right, env, at))
     if isinstance(node, c_ast.TernaryOp):
         return z3.If(_c_bool(node.cond, env, at), _c_value(node.iftrue, env, at), _c_value(node.iffalse, env, at))
+    if isinstance(node, c_ast.FuncCall) and isinstance(node.name, c_ast.ID) and node.name.name == "rounded" \
+            and env.get(_ROUNDED) and node.args is not None and len(node.args.exprs) == 1:
+        return _c_value(node.args.exprs[0], env, at)  # the emitted rounded(p) returns p, already rounded to double
     raise Unsupported(f"{at}: expression {type(node).__name__} is outside the subset the exporter emits")
 
 
