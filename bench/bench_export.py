@@ -1,8 +1,10 @@
 """Cost of one controller call, side by side: the exported C, the exported Python, scikit-learn and the teacher.
 
     python bench/bench_export.py [--tree generated/tree.json] [--states 4096] [--passes 2000]
+                                 [--cc clang] [--cflags "-O3 -march=native -ffp-contract=fast"] [--c-only]
 
-  C act (states cycled)  <prefix>_act from `treegen export --format c`, compiled now with cc -O2 as its own
+  C act (states cycled)  <prefix>_act from `treegen export --format c`, compiled now with --cc --cflags
+                         (default: cc -O2) as its own
                          translation unit, called by bench/export_timing_loop.c over visited-like states
                          (the branch predictor cannot learn the path)
   C act (one state)      the same, one state repeated: the best case
@@ -44,11 +46,12 @@ def per_call(fn, arg, number: int, repeats: int) -> float:
     return statistics.median(timeit.repeat(lambda: fn(arg), number=number, repeat=repeats)) / number
 
 
-def c_ns_per_call(tree_path: Path, states: np.ndarray, passes: int, repeats: int, work: Path) -> tuple[float, float]:
+def c_ns_per_call(tree_path: Path, states: np.ndarray, passes: int, repeats: int, work: Path,
+                  cc: list[str] | None = None, cflags: tuple[str, ...] = ("-O2",)) -> tuple[float, float]:
     c_file = next(p for p in export(tree_path, "c", work / "c") if p.suffix == ".c")
     name = c_file.stem
     exe = work / "loop"
-    cmd = [*c_compiler(), "-std=c99", "-O2", f"-I{c_file.parent}", f'-DCONTROLLER_HEADER="{name}.h"',
+    cmd = [*(cc or c_compiler()), "-std=c99", *cflags, f"-I{c_file.parent}", f'-DCONTROLLER_HEADER="{name}.h"',
            f"-DCONTROLLER_ACT={name}_act", f"-DN_INPUTS={states.shape[1]}", str(ROOT / "bench" / "export_timing_loop.c"),
            str(c_file), "-o", str(exe)]
     subprocess.run(cmd, check=True)
@@ -68,14 +71,21 @@ def main() -> int:
     p.add_argument("--states", type=int, default=4096)
     p.add_argument("--passes", type=int, default=2000)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--cc", help="the C compiler for the C rows (default: $CC, else cc)")
+    p.add_argument("--cflags", default="-O2", help="its flags after -std=c99 (default: -O2)")
+    p.add_argument("--c-only", action="store_true", help="time the C rows only")
     a = p.parse_args()
     tree = tree_mod.load(a.tree)
     states = states_like_the_plant(a.states)
     rows = []
     with tempfile.TemporaryDirectory(prefix="treegen-bench-") as tmp:
         work = Path(tmp)
-        c_cycled, c_one = c_ns_per_call(a.tree, states, a.passes, a.repeats, work)
+        c_cycled, c_one = c_ns_per_call(a.tree, states, a.passes, a.repeats, work, a.cc and a.cc.split(),
+                                        tuple(a.cflags.split()))
         rows += [("C act (states cycled)", c_cycled), ("C act (one state)", c_one)]
+        if a.c_only:
+            _print(a, tree, rows, c_cycled)
+            return 0
 
         import importlib.util
 
@@ -116,12 +126,17 @@ def main() -> int:
     except Exception as e:  # no shipped teacher yet, or torch missing
         print(f"teacher row skipped: {type(e).__name__}: {e}")
 
-    print(f"tree {a.tree} ({len(tree.leaves)} leaves, depth {tree.depth}); {a.states} states, medians of {a.repeats}")
+    _print(a, tree, rows, c_cycled)
+    return 0
+
+
+def _print(a, tree, rows, c_cycled: float) -> None:
+    print(f"tree {a.tree} ({len(tree.leaves)} leaves, depth {tree.depth}); {a.states} states, medians of {a.repeats}; "
+          f"C: {a.cc or 'cc'} -std=c99 {a.cflags}")
     print(f"{'':28s} {'per call':>12s} {'x C (cycled)':>14s}")
     for label, ns in rows:
         text = f"{ns:9.1f} ns" if ns < 10_000 else f"{ns / 1000:9.2f} us"
         print(f"{label:28s} {text:>12s} {ns / c_cycled:14.1f}")
-    return 0
 
 
 if __name__ == "__main__":
