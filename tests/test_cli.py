@@ -43,6 +43,31 @@ def test_explain_prints_rules(capsys):
     assert out[0].startswith("IF ") and out[-1].startswith("THEN force = ")
 
 
+def _one_law_tree(tmp_path):
+    """A one-leaf affine tree: force = clip(0.5 + 2.0 * x - 10.0 * theta, -3, 3)."""
+    from treegen import tree as tree_mod
+
+    base = tree_mod.load(TREE)
+    leaf = tree_mod.Node(id=0, value=0.5, law=((0, 2.0), (1, -10.0)))
+    path = tmp_path / "affine.json"
+    tree_mod.save(tree_mod.Tree(base.inputs, base.features, (leaf,)), path)
+    return path
+
+
+@pytest.mark.parametrize("state,contributions,last", [
+    ("0.25,0.01,0,0", ["0.5", "-0.1"], "within the bounds: the law itself"),
+    ("2,0,0,0", ["4.0", "-0.0"], "above the bounds: clipped to 3.0"),
+    ("0,nan,0,0", ["0.0", "nan"], "NaN: the leaf's bias clipped to the bounds, 0.5"),
+])
+def test_explain_prints_the_law_and_each_contribution(capsys, tmp_path, state, contributions, last):
+    assert main(["explain", str(_one_law_tree(tmp_path)), state]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("THEN force = clip(0.5 + 2.0 * x - 10.0 * theta, -3.0, 3.0) = ")
+    rows = {line.split()[0]: line.split() for line in out[2:-1]}
+    assert [rows["x"][-1], rows["theta"][-1]] == contributions
+    assert rows["bias"][-1] == "0.5" and out[-1].strip() == last
+
+
 def test_console_script_exit_code():
     r = subprocess.run([sys.executable, "-m", "treegen.cli", "explain", "nope.json", "0,0,0,0"],
                        capture_output=True, text=True)

@@ -159,13 +159,31 @@ def _run_explain(a) -> int:
     if len(state) != len(t.inputs):
         raise TreegenError(f"state {a.state!r}: expected {len(t.inputs)} values {list(t.inputs)}, got {len(state)}")
     for step in t.decision_path(state):
-        if step.get("leaf"):
+        if step.get("leaf") and "law" in step:
+            _print_law(t, step)
+        elif step.get("leaf"):
             print(f"THEN {t.action_name} = {step['value']!r}   (leaf {step['node']})")
         else:
             op = {"<=": "<=", ">": ">", "missing": "is NaN ->"}[step["test"]]
             print(f"IF {step['feature']} = {step['value']!r} {op} {step['threshold']!r}   (node {step['node']}, "
                   f"{step['branch']})")
     return 0
+
+
+def _print_law(t, step: dict) -> None:
+    """An affine leaf: its law, then each term's contribution coefficient * feature value, the sum, the clip."""
+    print(f"THEN {t.action_name} = {t.leaf_formula(step['node'])} = {step['value']!r}   (leaf {step['node']})")
+    rows = [("bias", "", "", repr(step["bias"]))]
+    rows += [(term["feature"], repr(term["coefficient"]), repr(term["feature_value"]), repr(term["contribution"]))
+             for term in step["law"]]
+    rows.append(("law (the sum, in order)", "", "", repr(step["unclipped"])))
+    widths = [max(len(r[i]) for r in rows + [("term", "coefficient", "value", "contribution")]) for i in range(4)]
+    for r in [("term", "coefficient", "value", "contribution")] + rows:
+        print("    " + "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    clipped = {"low": f"below the bounds: clipped to {t.action_low!r}",
+               "high": f"above the bounds: clipped to {t.action_high!r}",
+               "nan": f"NaN: the leaf's bias clipped to the bounds, {step['value']!r}"}.get(step["clipped"])
+    print(f"    {clipped or 'within the bounds: the law itself'}")
 
 
 # --- export (issue: export) --------------------------------------------------------------------

@@ -213,6 +213,10 @@ class Tree:
             leaf["law"] = [{"feature": self.features[k].name, "index": k, "coefficient": c,
                             "feature_value": float(values[k]), "contribution": _product(c, float(values[k]))}
                            for k, c in nd.law]
+            u = float(law_value(nd, values[None, :])[0])
+            leaf["unclipped"] = u  # the law before its last step; `clipped` says what that step did
+            leaf["clipped"] = "nan" if math.isnan(u) else "low" if u < self.action_low else \
+                "high" if u > self.action_high else None
         path.append(leaf)
         return path
 
@@ -283,13 +287,18 @@ def feature_values(features, states: np.ndarray) -> np.ndarray:
     return out
 
 
-def law_output(node: Node, values: np.ndarray, low: float, high: float) -> np.ndarray:
-    """An affine leaf's output for feature rows (n, features): the law in float64, in order, then NaN and clip."""
+def law_value(node: Node, values: np.ndarray) -> np.ndarray:
+    """An affine leaf's law before clipping, for feature rows (n, features): float64, terms in order."""
     acc = np.full(len(values), node.value, dtype=np.float64)
     with np.errstate(invalid="ignore", over="ignore"):
         for k, c in node.law:
             acc = acc + c * values[:, k]  # two numpy ufuncs: each rounds once, never fused
-    return clip_action(acc, node.value, low, high)
+    return acc
+
+
+def law_output(node: Node, values: np.ndarray, low: float, high: float) -> np.ndarray:
+    """An affine leaf's output for feature rows (n, features): the law, then NaN and clip."""
+    return clip_action(law_value(node, values), node.value, low, high)
 
 
 def clip_action(u: np.ndarray, bias: float, low: float, high: float) -> np.ndarray:
