@@ -405,3 +405,68 @@ def test_cli_report_with_the_shipped_teacher(tmp_path, capsys):
     manifest = json.loads((tmp_path / "r" / MANIFEST).read_text())
     assert manifest["tree"]["sha256"] == sample_tree().sha256
     assert "learning_curve" in manifest["figures"]  # the shipped teacher's training log has one
+
+
+# --- affine leaves (tree file version 2) -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def affine_report():
+    from test_report_support import shared_affine_report
+
+    return shared_affine_report()
+
+
+def test_affine_rules_print_each_law_exactly(affine_report):
+    tree, _, out = affine_report
+    text = (out / "rules.txt").read_text()
+    lines = [ln for ln in text.splitlines() if ln.startswith("R")]
+    for ln, nd in zip(lines, [tree.nodes[r["leaf"]] for r in views.leaf_rules(tree)]):
+        want = tree.leaf_formula(nd.id) if nd.is_affine else repr(nd.value)
+        assert ln.endswith(f"THEN force = {want}")
+    assert "THEN force = clip(-0.02 + 30.0 * theta + 4.0 * theta_dot + 0.3 * x + 0.8 * x_dot, -3.0, 3.0)" in text
+    assert "3 of them with an affine law" in text and "a NaN law gives" in text
+    assert "3 of them with an affine law" in (out / "index.html").read_text()
+
+
+def test_affine_fidelity_marks_the_law_answers(affine_report):
+    tree, traces, _ = affine_report
+    view = views.fidelity_view(tree, traces)
+    assert view["levels"].tolist() == [-3.0] and view["affine_leaves"] == 3
+    leaf = tree.apply(traces["fidelity_states"])
+    assert view["on_law"].tolist() == [tree.nodes[k].is_affine for k in leaf]
+    assert view["level_counts"].sum() == (~view["on_law"]).sum()
+    assert len(np.unique(view["tree"][view["on_law"]])) > 100  # the laws give a continuum
+    assert "affine leaf" in plots.caption("fidelity", tree)[1] and plots.caption("fidelity", sample_tree()) == \
+        plots.CAPTIONS["fidelity"]
+
+
+def test_affine_decision_boundary_is_the_clipped_law(affine_report):
+    tree, traces, out = affine_report
+    view = views.boundary_view(tree, traces)
+    assert view["affine"]
+    p = view["panels"][0]
+    i, j = len(p.theta_dot) // 2, len(p.theta) // 2 + 3  # theta_dot ~ 0, theta a little positive: leaf 5's law
+    s = np.zeros((1, 4))
+    s[0, 1], s[0, 3] = p.theta[j], p.theta_dot[i]
+    assert tree.apply(s)[0] == 5 and p.force[i, j] == tree.predict(s)[0] != 0.02
+    assert (out / "decision_boundary.svg").stat().st_size > 0
+
+
+def test_affine_dashboard_frames_carry_each_terms_contribution(affine_report):
+    tree, traces, _ = affine_report
+    fr = dashboard.frames(tree, traces["tree_obs"][0], traces["tree_act"][0])
+    seen = 0
+    for k, law in enumerate(fr["law"]):
+        leaf = tree.nodes[fr["path"][k][-1]]
+        assert (law is None) == (not leaf.is_affine)
+        if law is None:
+            continue
+        seen += 1
+        acc = law["bias"]
+        for (name, c, v, contribution), (f, coef) in zip(law["terms"], leaf.law):
+            assert name == tree.features[f].name and c == coef and contribution == c * v
+            acc = acc + contribution
+        assert acc == law["unclipped"]
+        assert fr["force"][k] == min(max(acc, -3.0), 3.0)
+    assert seen > 50
+    nodes = {n["id"]: n for n in dashboard.tree_map(tree)}
+    assert nodes[3]["affine"] and nodes[3]["formula"] == tree.leaf_formula(3) and not nodes[2]["affine"]

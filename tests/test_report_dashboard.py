@@ -169,3 +169,27 @@ def test_docs_images_copies_the_figures_and_screenshots_the_dashboard(setup, tmp
             assert p.read_bytes() == (out / p.name).read_bytes()
     with Image.open(tmp_path / "img" / "dashboard.png") as im:
         assert im.size[0] == SCREEN[0] and im.size[1] >= 600
+
+
+def test_affine_leaf_shows_its_law_and_each_contribution(browser):
+    """At a step answered by an affine leaf the leaf row shows the law and a table of each term's contribution,
+    the numbers the tree module computed for that step."""
+    from test_report_support import shared_affine_report
+
+    tree, traces, out = shared_affine_report()
+    path = tree.decision_path(traces["tree_obs"][0][5])
+    leaf = tree.nodes[path[-1]["node"]]
+    assert leaf.is_affine
+    browser.console.clear()
+    browser.open(file_url(out / "dashboard.html", "frame=5"))
+    assert_shows(browser, tree, traces, 5)
+    text = browser.evaluate("document.querySelector('#path-rows li.leaf-row').firstChild.textContent")
+    assert text.startswith(f"THEN force = {tree.leaf_formula(leaf.id)} = ")
+    rows = browser.evaluate("Array.from(document.querySelectorAll('#path-rows table.law tr.term'))"
+                            ".map(r => Array.from(r.cells).map(c => c.textContent))")
+    assert [r[0] for r in rows] == [t["feature"] for t in path[-1]["law"]]
+    fmt = "Number(%r).toPrecision(5)"
+    assert [r[3] for r in rows] == [browser.evaluate(fmt % t["contribution"]) for t in path[-1]["law"]]
+    assert browser.evaluate("document.querySelector('#path-rows table.law tr.sum').cells[3].textContent") == \
+        browser.evaluate(fmt % path[-1]["unclipped"])
+    assert browser.console == []

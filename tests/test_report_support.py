@@ -45,6 +45,36 @@ def sample_tree():
     return tree_mod.load(SAMPLE_TREE)
 
 
+def affine_sample_tree():
+    """A depth-2 tree over the sample tree's features: three leaves hold a PD-like clipped law (the stand-in
+    teacher's gains, a different bias each), one far-tilted leaf a constant push."""
+    base = sample_tree()
+    law = ((1, 30.0), (3, 4.0), (0, 0.3), (2, 0.8))  # theta, theta_dot, x, x_dot
+    nodes = (
+        tree_mod.Node(id=0, feature=4, threshold=0.0, left=1, right=4, missing_left=True),
+        tree_mod.Node(id=1, feature=1, threshold=-0.15, left=2, right=3),
+        tree_mod.Node(id=2, value=-3.0, samples=10),
+        tree_mod.Node(id=3, value=-0.02, samples=400, law=law),
+        tree_mod.Node(id=4, feature=3, threshold=0.5, left=5, right=6, missing_left=False),
+        tree_mod.Node(id=5, value=0.02, samples=400, law=law),
+        tree_mod.Node(id=6, value=0.0, samples=50, law=((3, 4.0), (1, 30.0))),
+    )
+    return tree_mod.Tree(base.inputs, base.features, nodes, base.action_name, base.action_low, base.action_high,
+                         {"note": "a hand-made affine-leaf tree for the report tests"})
+
+
+@functools.lru_cache(maxsize=None)
+def shared_affine_report():
+    """The report of affine_sample_tree: tree, traces, folder."""
+    tree = affine_sample_tree()
+    traces = make_traces(tree, episodes=2, steps=120, seed=3)
+    root = Path(tempfile.mkdtemp(prefix="treegen-affine-report-test-"))
+    atexit.register(shutil.rmtree, root, True)
+    out = root / "report"
+    build_report(tree, traces, out, source="affine_sample_tree")
+    return tree, traces, out
+
+
 VERIFY_REPORT = {"properties": [{"name": "saturation_sign", "status": "proved", "seconds": 0.12},
                                 {"name": "bounded_output", "status": "refuted", "counterexample": {"theta": 0.1}}]}
 

@@ -118,6 +118,13 @@
     var path = fr.path[k], node = data.nodes[path[i]], li = document.createElement("li");
     li.setAttribute("data-node-id", String(node.id));
     li.className = "active";
+    if (node.leaf && node.affine) {
+      li.className = "active leaf-row";
+      li.appendChild(document.createTextNode("THEN " + data.action.name + " = " + node.formula + " = " +
+        fmt(fr.force[k]) + "   (leaf " + node.id + ")"));
+      li.appendChild(lawTable(fr.law[k]));
+      return li;
+    }
     if (node.leaf) {
       li.className = "active leaf-row";
       li.textContent = "THEN " + data.action.name + " = " + fmt(node.value) + "   (leaf " + node.id + ")";
@@ -132,6 +139,32 @@
     why.textContent = "   node " + node.id + " \u2192 " + (path[i + 1] === node.left ? "left" : "right");
     li.appendChild(why);
     return li;
+  }
+
+  // An affine leaf's law at this step: each term's contribution coefficient x feature value, the sum, the clip.
+  function lawTable(law) {
+    var table = document.createElement("table");
+    table.className = "law";
+    table.setAttribute("data-law-terms", String(law.terms.length));
+    function row(cells, cls) {
+      var tr = document.createElement("tr");
+      if (cls) { tr.className = cls; }
+      cells.forEach(function (c) {
+        var td = document.createElement("td");
+        td.textContent = c;
+        tr.appendChild(td);
+      });
+      table.appendChild(tr);
+    }
+    row(["term", "coefficient", "value", "contribution"], "head");
+    row(["bias", "", "", fmt(law.bias)]);
+    law.terms.forEach(function (t) { row([t[0], fmt(t[1]), fmt(t[2]), fmt(t[3])], "term"); });
+    var clip = {low: "below the bounds: clipped to " + data.action.low,
+                high: "above the bounds: clipped to " + data.action.high,
+                nan: "NaN: the bias clipped to the bounds"}[law.clipped] || "within the bounds";
+    row(["sum", "", "", fmt(law.unclipped)], "sum");
+    row([clip, "", "", ""], "clip");
+    return table;
   }
 
   function drawPath(k) {

@@ -69,7 +69,7 @@ def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, sourc
     figure_rows = []
     for name, (png, svg) in figures.items():
         w, h = plots.SIZES[name]
-        title, caption = plots.CAPTIONS[name]
+        title, caption = plots.caption(name, tree)
         figure_rows.append({"name": name, "title": title, "caption": caption, "png": png.name, "svg": svg.name,
                             "width": int(round(w * plots.DPI)), "height": int(round(h * plots.DPI))})
     missing = []

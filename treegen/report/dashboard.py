@@ -68,7 +68,22 @@ def frames(tree, obs: np.ndarray, act: np.ndarray) -> dict:
         "tests": [[step["test"] for step in p[:-1]] for p in paths],
         "values": [[step["value"] for step in p[:-1]] for p in paths],
         "urgency": tree.feature_values(states)[:, k_urg].tolist() if k_urg is not None else None,
+        "law": [_law_frame(p[-1]) for p in paths] if tree.has_affine_leaves else None,
     }
+
+
+def _law_frame(leaf: dict) -> dict | None:
+    """An affine leaf's law at this step: bias, each term (feature, coefficient, value, contribution), the sum
+    before the clip and what the clip did; None at a constant leaf. Non-finite numbers ride as null."""
+    if "law" not in leaf:
+        return None
+    return {"bias": leaf["bias"], "unclipped": _finite(leaf["unclipped"]), "clipped": leaf["clipped"],
+            "terms": [[t["feature"], t["coefficient"], _finite(t["feature_value"]), _finite(t["contribution"])]
+                      for t in leaf["law"]]}
+
+
+def _finite(v: float) -> float | None:
+    return v if np.isfinite(v) else None
 
 
 def _colour(cmap, norm, v: float) -> str:
@@ -90,8 +105,11 @@ def tree_map(tree) -> list[dict]:
             "feature": None if nd.is_leaf else nd.feature,
             "threshold": None if nd.is_leaf else nd.threshold,
             "left": None if nd.is_leaf else nd.left, "right": None if nd.is_leaf else nd.right,
-            "value": nd.value if nd.is_leaf else None,
-            "colour": _colour(cmap, norm, nd.value) if nd.is_leaf else to_hex(feature_cmap(nd.feature % 10)),
+            "value": nd.value if nd.is_leaf else None,  # an affine leaf's bias
+            "affine": nd.is_affine,
+            "formula": tree.leaf_formula(nd.id) if nd.is_leaf else None,
+            "colour": _colour(cmap, norm, min(max(nd.value, tree.action_low), tree.action_high)) if nd.is_leaf
+            else to_hex(feature_cmap(nd.feature % 10)),
         })
     return nodes
 

@@ -49,6 +49,28 @@ CAPTIONS = {
                                  "labelled with their test, leaves coloured by the force they output. The full "
                                  "rule listing is rules.txt."),
 }
+# the captions that change when some leaves hold a clipped affine law (tree file version 2)
+AFFINE_CAPTIONS = {
+    "fidelity": ("Behavioural fidelity",
+                 "Teacher action against tree action on the same held-out states. Shading: how many states fall in "
+                 "each hexagon (log scale); dashed: 1:1 agreement; orange lines: the constant leaves' values. States "
+                 "an affine leaf answers take any value its clipped law gives (green dots), so they form no band."),
+    "decision_boundary": ("Decision-boundary map",
+                          "The tree's force over pole angle and angular velocity with the cart state held at the "
+                          "values above each panel; inside an affine leaf the colour follows its clipped law. Black "
+                          "lines: where a feature that mixes the angle and its rate (pole_urgency) equals one of the "
+                          "tree's thresholds. White: force 0; dotted: where a law reaches the action bounds. "
+                          "Green: the tree's first closed-loop episode."),
+}
+
+
+def caption(name: str, tree) -> tuple[str, str]:
+    """(title, caption) of a figure for this tree."""
+    if tree.has_affine_leaves and name in AFFINE_CAPTIONS:
+        return AFFINE_CAPTIONS[name]
+    return CAPTIONS[name]
+
+
 _RC = {"svg.hashsalt": "treegen-report", "font.size": 10, "axes.grid": True, "grid.alpha": 0.3,
        "axes.titlesize": 11, "legend.fontsize": 9, "legend.framealpha": 0.9}
 _FONT = {"small": 7, "tiny": 6}
@@ -83,6 +105,11 @@ def fidelity(view: dict, out_dir: Path, gear: float) -> list[Path]:
                    label=f"tree leaf levels ({len(view['levels'])})" if k == 0 else None)
     hb = ax.hexbin(view["teacher"], view["tree"], gridsize=60, bins="log", cmap="Blues", mincnt=1,
                    extent=(lo - pad, hi + pad, lo - pad, hi + pad), zorder=2)
+    if view["affine_leaves"]:
+        on_law = view["on_law"]
+        ax.scatter(view["teacher"][on_law], view["tree"][on_law], s=3, color="#2ca02c", alpha=0.5, zorder=2.5,
+                   linewidths=0, label=f"answered by an affine leaf's law ({int(on_law.sum())} states, "
+                                       f"{view['affine_leaves']} leaves)")
     ax.plot([lo, hi], [lo, hi], color="black", lw=1.0, ls="--", zorder=3, label="1:1 agreement")
     ax.set_xlim(lo - pad, hi + pad)
     ax.set_ylim(lo - pad, hi + pad)
@@ -152,6 +179,11 @@ def decision_boundary(view: dict, out_dir: Path, gear: float) -> list[Path]:
     for k, (ax, p) in enumerate(zip(axes, panels)):
         mesh = ax.pcolormesh(p.theta, p.theta_dot, p.force, cmap=FORCE_CMAP, norm=norm, shading="nearest",
                              rasterized=True)
+        if view.get("affine"):  # the laws' zero line and where they saturate
+            ax.contour(p.theta, p.theta_dot, p.force, levels=[0.0], colors="white", linewidths=0.8)
+            span = view["high"] - view["low"]
+            ax.contour(p.theta, p.theta_dot, p.force, levels=[view["low"] + 1e-6 * span, view["high"] - 1e-6 * span],
+                       colors="0.2", linewidths=0.6, linestyles="dotted")
         for j, line in enumerate(p.lines):
             ax.plot(line["theta"], line["theta_dot"], color="black", lw=0.5, alpha=0.6,
                     label=f"{line['feature']} = threshold ({len(p.lines)} lines)" if j == 0 else None)
@@ -202,9 +234,13 @@ def tree_diagram(tree, layout: dict, out_dir: Path, label_depth: int = 4) -> lis
                 cx, cd = layout[child]
                 ax.plot([x, cx], [-d, -cd], color="0.6", lw=0.6, zorder=1)
     leaves = [nd for nd in tree.nodes if nd.is_leaf]
-    sc = ax.scatter([layout[nd.id][0] for nd in leaves], [-layout[nd.id][1] for nd in leaves],
-                    c=[nd.value for nd in leaves], cmap=cmap, norm=norm, marker="s", s=28, edgecolors="0.3",
-                    linewidths=0.3, zorder=3)
+    sc = None
+    for group, marker, label in (([nd for nd in leaves if not nd.is_affine], "s", None),
+                                 ([nd for nd in leaves if nd.is_affine], "D", "affine leaf (colour: its bias)")):
+        if group:
+            sc = ax.scatter([layout[nd.id][0] for nd in group], [-layout[nd.id][1] for nd in group],
+                            c=[min(max(nd.value, tree.action_low), tree.action_high) for nd in group], cmap=cmap,
+                            norm=norm, marker=marker, s=28, edgecolors="0.3", linewidths=0.3, zorder=3, label=label)
     used = sorted({nd.feature for nd in tree.nodes if not nd.is_leaf})
     for f in used:
         inner = [nd for nd in tree.nodes if not nd.is_leaf and nd.feature == f]

@@ -15,15 +15,18 @@ BOUNDARY_GRID = 301  # points per axis of the decision-boundary map
 
 # --- 1. behavioural fidelity -------------------------------------------------------------------
 def leaf_levels(tree) -> np.ndarray:
-    """The distinct actions the tree can output: the horizontal bands of the fidelity plot."""
-    return np.unique(np.array([nd.value for nd in tree.leaves], dtype=np.float64))
+    """The distinct actions the constant leaves output: the horizontal bands of the fidelity plot."""
+    return np.unique(np.array([nd.value for nd in tree.leaves if not nd.is_affine], dtype=np.float64))
 
 
 def fidelity_view(tree, traces: dict) -> dict:
+    """Teacher against tree; `on_law` marks the states an affine leaf answered (a continuum, not a band)."""
     levels = leaf_levels(tree)
     tree_act = traces["fidelity_tree"]
-    counts = np.array([np.count_nonzero(tree_act == v) for v in levels], dtype=np.int64)
+    on_law = np.array([tree.nodes[k].is_affine for k in tree.apply(traces["fidelity_states"])], dtype=bool)
+    counts = np.array([np.count_nonzero((tree_act == v) & ~on_law) for v in levels], dtype=np.int64)
     return {"teacher": traces["fidelity_teacher"], "tree": tree_act, "levels": levels, "level_counts": counts,
+            "on_law": on_law, "affine_leaves": sum(nd.is_affine for nd in tree.leaves),
             "low": tree.action_low, "high": tree.action_high}
 
 
@@ -139,7 +142,7 @@ def boundary_view(tree, traces: dict, grid: int = BOUNDARY_GRID) -> dict:
                                     switching_lines(tree, cart, theta_lim, theta_dot_lim)))
     obs = traces["tree_obs"][0]
     obs = obs[np.isfinite(obs).all(axis=1)]
-    return {"panels": panels, "low": tree.action_low, "high": tree.action_high,
+    return {"panels": panels, "low": tree.action_low, "high": tree.action_high, "affine": tree.has_affine_leaves,
             "trajectory": (obs[:, plant.OBS_NAMES.index("theta")], obs[:, plant.OBS_NAMES.index("theta_dot")])}
 
 
@@ -171,7 +174,8 @@ def tree_layout(tree) -> dict[int, tuple[float, int]]:
 
 
 def leaf_rules(tree) -> list[dict]:
-    """One rule per leaf, left to right: its conditions merged into one interval per feature.
+    """One rule per leaf, left to right: its conditions merged into one interval per feature, and its output
+    (`formula`: the constant, or an affine leaf's clipped law, exact).
 
     Merging is exact: float32(v) <= t is monotone in v, so two tests on one feature meet in an interval.
     """
@@ -182,7 +186,8 @@ def leaf_rules(tree) -> list[dict]:
         if nd.is_leaf:
             conds = [{"feature": tree.features[f].name, "low": lo, "high": hi}
                      for f, (lo, hi) in sorted(bounds.items())]
-            rules.append({"leaf": nd.id, "value": nd.value, "samples": nd.samples, "conditions": conds})
+            rules.append({"leaf": nd.id, "value": nd.value, "samples": nd.samples, "conditions": conds,
+                          "affine": nd.is_affine, "formula": tree.leaf_formula(nd.id)})
             return
         lo, hi = bounds.get(nd.feature, (None, None))
         left = dict(bounds)
