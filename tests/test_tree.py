@@ -153,16 +153,6 @@ def _mutations():
     ]
 
 
-@pytest.mark.parametrize("name,doc,message", _mutations(), ids=[m[0] for m in _mutations()])
-def test_malformed_files_name_the_field(tmp_path, name, doc, message):
-    p = tmp_path / "bad.json"
-    p.write_text(json.dumps(doc))
-    with pytest.raises(tree.TreeFileError) as e:
-        tree.load(p)
-    assert message in str(e.value) and str(p) in str(e.value)
-    assert "\n" not in str(e.value)
-
-
 @pytest.mark.parametrize("text,message", [
     ('{"a": 1, "a": 2}', "duplicate key"),
     ('{"threshold": NaN}', "non-finite"),
@@ -345,15 +335,6 @@ def _law_mutations():
     ]
 
 
-@pytest.mark.parametrize("name,doc,message", _law_mutations(), ids=[m[0] for m in _law_mutations()])
-def test_malformed_laws_name_the_field(tmp_path, name, doc, message):
-    p = tmp_path / "bad.json"
-    p.write_text(json.dumps(doc))
-    with pytest.raises(tree.TreeFileError) as e:
-        tree.load(p)
-    assert message in str(e.value) and str(p) in str(e.value), str(e.value)
-
-
 @pytest.mark.parametrize("literal", ["1e999", "-1e999"])
 def test_non_finite_coefficient_is_refused(tmp_path, literal):
     d = _v2_doc()
@@ -378,3 +359,17 @@ def test_law_naming_a_missing_feature_is_refused_in_code():
     nodes[k] = tree.Node(id=k, value=0.0, law=((9, 1.0),))
     with pytest.raises(ValueError, match="outside 0..4"):
         tree.Tree(base.inputs, base.features, tuple(nodes))
+
+
+def _all_mutations():
+    return _mutations() + _law_mutations()
+
+
+@pytest.mark.parametrize("name,doc,message", _all_mutations(), ids=[m[0] for m in _all_mutations()])
+def test_malformed_files_name_the_field(tmp_path, name, doc, message):
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(tree.TreeFileError) as e:
+        tree.load(p)
+    assert message in str(e.value) and str(p) in str(e.value)
+    assert "\n" not in str(e.value)
