@@ -345,7 +345,24 @@ def test_fmu_rebuilt_agrees(fitted, cases, setting, monkeypatch):
 
 
 def test_fmu_refuses_to_instantiate_a_build_that_breaks_nan(fitted, monkeypatch):
-    """Built with clang -fno-honor-nans (no macro to refuse it by), fmi2Instantiate runs the self-test and fails."""
+    """Built with clang -fno-honor-nans (no macro to refuse it by), fmi2Instantiate runs the self-test, logs why
+    and returns NULL."""
+    from fmpy import read_model_description
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
     unzipped = _rebuilt_fmu(fitted, "no_honor_nans", clang(), ["-fno-honor-nans"], monkeypatch)
+    md = read_model_description(fitted["paths"]["fmu"][0])
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="refused")
+    logged = []
+    # own callbacks, without fmpy's process-wide logger proxy (another test may have left it pointing at a freed
+    # logger); the FMU hands the logger a finished string, so no printf formatting is needed
+    logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message: logged.append(message.decode()))
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = logger
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, size: ctypes.c_void_p(None).value)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: None)
     with pytest.raises(Exception, match="instantiate"):
-        _fmu_answers(fitted, unzipped, np.zeros((1, 4)), instance="refused")
+        fmu.instantiate(callbacks=callbacks)
+    assert len(logged) == 1 and "self-test probes differ" in logged[0] and "-fno-honor-nans" in logged[0], logged

@@ -11,7 +11,9 @@ An affine leaf's law is emitted as the tree file states it: the bias, then each 
 `- |c| * feature`, the same IEEE value) left to right, the bias always printed (so even the sign of a zero
 result is the file's), then `clip(law, nan_value)` with nan_value = the bias clipped to the bounds. In C every
 product (in a feature or a law) is wrapped in `rounded(...)`, which the template defines so no compiler can
-fuse it into the following add.
+fuse it into the following add. One difference is left, in the sign of a zero only: an identity feature is read
+as the input itself, so an input -0.0 enters a law as -0.0 where the file's 0.0 + 1.0 * x gives +0.0; that can
+show only when a law's bias is -0.0 and its answer is zero, and -0.0 == 0.0 in every comparison.
 """
 
 from __future__ import annotations
