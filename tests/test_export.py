@@ -252,10 +252,17 @@ def _odd_tree_dict(kind: str) -> dict:
              {"id": 1, "feature": 1, "threshold": -1e300, "left": 3, "right": 4, "missing": "left"},
              {"id": 2, "feature": 2, "threshold": 3.5e38, "left": 5, "right": 6, "missing": "left"},
              {"id": 3, "value": -1.0}, {"id": 4, "value": -0.0}, {"id": 5, "value": 0.5}, {"id": 6, "value": 1.0}]
+    if kind == "affine_mixed":  # laws with a -0.0 bias, a bias beyond the bounds, 1e300 and 1e-300 coefficients
+        nodes[4] = {"id": 4, "value": -0.0, "law": [{"feature": 2, "coefficient": 1.0}]}
+        nodes[5] = {"id": 5, "value": 40.0, "law": [{"feature": 0, "coefficient": -2.5},
+                                                    {"feature": 1, "coefficient": 1e300},
+                                                    {"feature": 2, "coefficient": 1e-300},
+                                                    {"feature": 0, "coefficient": 0.0}]}
+        base = {**base, "version": 2, "semantics": {**base["semantics"], "leaf": tree_mod.LEAF_RULE}}
     return {**base, "inputs": ["p", "q", "unused"], "features": features, "nodes": nodes}
 
 
-@pytest.mark.parametrize("kind", ["leaf", "mixed"])
+@pytest.mark.parametrize("kind", ["leaf", "mixed", "affine_mixed"])
 def test_unusual_trees_export_and_agree(tmp_path, kind):
     tree_path = tmp_path / "tree.json"
     tree_mod.save(tree_mod.from_dict(_odd_tree_dict(kind)), tree_path)
@@ -273,6 +280,7 @@ def test_unusual_trees_export_and_agree(tmp_path, kind):
     batch = CBatch(c_file, tree, tmp_path, STRICT + EXTRA_WARNINGS + ["-O2"], kind)
     assert same(batch.act(states), expected).all()
     assert (batch.leaves(states)[0] == tree.apply(states)).all()
+    assert batch.self_test() == 0
     fmu_platform()
     fmu = export(tree_path, "fmu", tmp_path / "fmu")[0]
     from fmpy.validation import validate_fmu

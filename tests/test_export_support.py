@@ -350,8 +350,8 @@ def law_fma_sensitive(tree: tree_mod.Tree, states: np.ndarray) -> np.ndarray:
     values = tree.feature_values(states)
     for s, leaf, v in zip(states, leaves, values):
         nd = tree.nodes[leaf]
-        if not nd.is_affine or not np.all(np.isfinite(v)):
-            continue
+        if not nd.is_affine or not np.all(np.isfinite(v)) or not np.all(np.abs(v) < 1e150):
+            continue  # (beyond 1e150 an exact product could overflow float())
         acc = nd.value
         for k, c in nd.law:
             fused = float(Fraction(acc) + Fraction(c) * Fraction(float(v[k])))

@@ -157,11 +157,21 @@ def _fused_law_rows(tree: Tree, pool: np.ndarray) -> list[int]:
             continue
         acc = nd.value
         for k, c in nd.law:
-            acc = float(Fraction(acc) + Fraction(c) * Fraction(float(values[r, k])))
+            acc = _rounded(Fraction(acc) + Fraction(c) * Fraction(float(values[r, k])))
+            if not math.isfinite(acc):
+                break
         fused = clip_action(np.array([acc]), nd.value, tree.action_low, tree.action_high)[0]
         if fused != tree.leaf_output(nd.id, values[r]):
             out.append(r)
     return out
+
+
+def _rounded(exact: Fraction) -> float:
+    """An exact rational rounded to float64 (to nearest, ties to even), +-inf past the range."""
+    try:
+        return float(exact)
+    except OverflowError:
+        return math.inf if exact > 0 else -math.inf
 
 
 def _law(tree: Tree, nd, feature_vars: list[str]) -> dict:
