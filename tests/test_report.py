@@ -422,7 +422,7 @@ def test_affine_rules_print_each_law_exactly(affine_report):
     for ln, nd in zip(lines, [tree.nodes[r["leaf"]] for r in views.leaf_rules(tree)]):
         want = tree.leaf_formula(nd.id) if nd.is_affine else repr(nd.value)
         assert ln.endswith(f"THEN force = {want}")
-    assert "THEN force = clip(-0.02 + 30.0 * theta + 4.0 * theta_dot + 0.3 * x + 0.8 * x_dot, -3.0, 3.0)" in text
+    assert "THEN force = clip(-0.02 + 7.59 * theta + 1.36 * theta_dot + 0.59 * x + 1.05 * x_dot, -3.0, 3.0)" in text
     assert "3 of them with an affine law" in text and "a NaN law gives" in text
     assert "3 of them with an affine law" in (out / "index.html").read_text()
 

@@ -46,10 +46,10 @@ def sample_tree():
 
 
 def affine_sample_tree():
-    """A depth-2 tree over the sample tree's features: three leaves hold a PD-like clipped law (the stand-in
-    teacher's gains, a different bias each), one far-tilted leaf a constant push."""
+    """A depth-2 tree over the sample tree's features: three leaves hold a clipped LQR-like law (u = -K x with the
+    plant's dlqr gains, a different bias each; it balances), one far-tilted leaf a constant push."""
     base = sample_tree()
-    law = ((1, 30.0), (3, 4.0), (0, 0.3), (2, 0.8))  # theta, theta_dot, x, x_dot
+    law = ((1, 7.59), (3, 1.36), (0, 0.59), (2, 1.05))  # theta, theta_dot, x, x_dot
     nodes = (
         tree_mod.Node(id=0, feature=4, threshold=0.0, left=1, right=4, missing_left=True),
         tree_mod.Node(id=1, feature=1, threshold=-0.15, left=2, right=3),
@@ -57,7 +57,7 @@ def affine_sample_tree():
         tree_mod.Node(id=3, value=-0.02, samples=400, law=law),
         tree_mod.Node(id=4, feature=3, threshold=0.5, left=5, right=6, missing_left=False),
         tree_mod.Node(id=5, value=0.02, samples=400, law=law),
-        tree_mod.Node(id=6, value=0.0, samples=50, law=((3, 4.0), (1, 30.0))),
+        tree_mod.Node(id=6, value=0.0, samples=50, law=((3, 1.36), (1, 7.59))),
     )
     return tree_mod.Tree(base.inputs, base.features, nodes, base.action_name, base.action_low, base.action_high,
                          {"note": "a hand-made affine-leaf tree for the report tests"})
