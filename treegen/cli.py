@@ -46,6 +46,7 @@ def _add_teacher(sub) -> None:
     k.add_argument("--sigma", type=float, default=0.5, help="noise of the rollouts the fit is made on")
     k.add_argument("--seed", type=int, default=0)
     k.set_defaults(func=_run_teacher_suggest_kd)
+    _add_teacher_lqr(tsub)
 
 
 def _run_teacher_train(a) -> int:
@@ -67,6 +68,81 @@ def _run_teacher_suggest_kd(a) -> int:
     print("teacher ~ " + " + ".join(f"{c:.4g}*{name}" for c, name in zip(w, OBS_NAMES))
           + f" + {b:.4g}  (least squares on {n} noisy-oracle states, sigma {a.sigma})")
     print(f"suggested Kd = w_theta_dot / w_theta = {kd:.4g} s")
+    return 0
+
+
+# --- teacher lqr (robust helper) -------------------------------------------------------------------
+def _add_teacher_lqr(tsub) -> None:
+    from treegen.lqr import LQRConfig
+
+    d = LQRConfig()
+    p = tsub.add_parser("lqr", help="an LQR teacher from MuJoCo's linearisation at the upright equilibrium")
+    p.add_argument("--out", type=Path, required=True, help="teacher folder (writes teacher.json)")
+    p.add_argument("--q", default=",".join(f"{v:g}" for v in d.q), metavar="Qx,Qtheta,Qxdot,Qthetadot",
+                   help="diagonal state weights (default %(default)s)")
+    p.add_argument("--r", type=float, default=d.r, help="force weight (default %(default)s)")
+    p.add_argument("--eps", type=float, default=d.eps, help="central-difference step (default %(default)s)")
+    p.set_defaults(func=_run_teacher_lqr)
+
+
+def _run_teacher_lqr(a) -> int:
+    from treegen.lqr import LQRConfig, write_teacher
+
+    try:
+        q = tuple(float(v) for v in a.q.split(","))
+    except ValueError:
+        raise TreegenError(f"setting --q={a.q!r}: expected 4 comma-separated numbers") from None
+    if len(q) != 4:
+        raise TreegenError(f"setting --q={a.q!r}: expected 4 comma-separated numbers, got {len(q)}")
+    meta = write_teacher(LQRConfig(q=q, r=a.r, eps=a.eps), a.out)
+    print(f"LQR teacher saved to {a.out}: K = {[round(k, 4) for k in meta['K']]} (u = -K (s - x_eq)), "
+          f"closed-loop spectral radius {meta['closed_loop_spectral_radius']:.4f}")
+    return 0
+
+
+# --- robustness (robust helper) --------------------------------------------------------------------
+def _add_robustness(sub) -> None:
+    from treegen.robustness import AXES, RobustnessConfig
+
+    d = RobustnessConfig()
+    p = sub.add_parser("robustness", help="severity ladders (pushes, sensor noise, reset width, model edits) and "
+                       "the margin on each, beside the teacher")
+    p.add_argument("policy", type=Path, help="a tree file, an exported FMU, or a teacher folder")
+    p.add_argument("--out", type=Path, required=True, help="folder for robustness.json, .md and .png")
+    p.add_argument("--episodes", type=positive_int, default=d.episodes, help="episodes per level (default %(default)s)")
+    p.add_argument("--steps", type=positive_int, default=d.steps, help="steps per episode (default %(default)s)")
+    p.add_argument("--seed", type=int, default=d.seed, help="episode i resets with seed SEED + i at every level")
+    p.add_argument("--push-steps", default=",".join(map(str, d.push_steps)), help="steps of the kicks (default %(default)s)")
+    p.add_argument("--axes", default=",".join(AXES), help="comma-separated axes (default: all)")
+    p.add_argument("--levels", action="append", default=[], metavar="AXIS=V1,V2,...",
+                   help="a ladder of your own for one axis, mildest first (repeatable)")
+    p.add_argument("--teacher", type=Path, default=None, help="teacher folder run beside (default: the shipped one)")
+    p.add_argument("--no-teacher", action="store_true", help="do not run the teacher beside the policy")
+    p.set_defaults(func=_run_robustness)
+
+
+def _run_robustness(a) -> int:
+    from treegen.robustness import RobustnessConfig, check_output_dir, format_table, robustness, write_output
+
+    def floats(text, what):
+        try:
+            return tuple(float(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise TreegenError(f"setting {what}={text!r}: expected comma-separated numbers") from None
+
+    levels = {}
+    for item in a.levels:
+        axis, sep, values = item.partition("=")
+        if not sep:
+            raise TreegenError(f"setting --levels={item!r}: expected AXIS=V1,V2,...")
+        levels[axis.strip()] = floats(values, f"--levels {axis}")
+    push_steps = tuple(int(v) for v in floats(a.push_steps, "--push-steps"))
+    cfg = RobustnessConfig(episodes=a.episodes, steps=a.steps, seed=a.seed, push_steps=push_steps,
+                           axes=tuple(x.strip() for x in a.axes.split(",") if x.strip()), levels=levels)
+    check_output_dir(a.out)
+    result = robustness(a.policy, cfg, teacher_dir=a.teacher, with_teacher=not a.no_teacher)
+    write_output(result, a.out)
+    print(format_table(result))
     return 0
 
 
@@ -294,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"treegen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_teacher, _add_distill, _add_evaluate, _add_sweep, _add_pipeline, _add_explain,
-                _add_export, _add_verify, _add_cosim, _add_report):
+                _add_export, _add_verify, _add_cosim, _add_report, _add_robustness):
         add(sub)
     return parser
 

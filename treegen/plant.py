@@ -37,14 +37,19 @@ class PlantBatch:
         self.alive = np.ones(n, dtype=bool)
         self.obs = np.zeros((n, len(OBS_NAMES)))
 
-    def reset(self, seeds) -> np.ndarray:
-        """Reset episode i with seed seeds[i]; the state is drawn uniformly in +-init_noise around upright."""
+    def reset(self, seeds, init_noise=None) -> np.ndarray:
+        """Reset episode i with seed seeds[i]; the state is drawn uniformly in +-init_noise around upright.
+
+        init_noise, if given, is one half-width per episode (overriding the batch's).
+        """
+        widths = np.broadcast_to(self.init_noise if init_noise is None else np.asarray(init_noise, float), len(self.envs))
         for i, (env, seed) in enumerate(zip(self.envs, seeds)):
             env.reset(seed=int(seed))
-            if self.init_noise != RESET_NOISE:
+            w = float(widths[i])
+            if w != RESET_NOISE:
                 rng = np.random.default_rng(int(seed))
-                q = rng.uniform(-self.init_noise, self.init_noise, size=env.model.nq)
-                v = rng.uniform(-self.init_noise, self.init_noise, size=env.model.nv)
+                q = rng.uniform(-w, w, size=env.model.nq)
+                v = rng.uniform(-w, w, size=env.model.nv)
                 env.set_state(env.init_qpos + q, env.init_qvel + v)
             self.obs[i] = env._get_obs()
         self.alive[:] = True
@@ -68,3 +73,21 @@ class PlantBatch:
 
     def clear_push(self, i: int) -> None:
         self.envs[i].data.qfrc_applied[:] = 0.0
+
+    def kick(self, i: int, dqvel) -> None:
+        """Add dqvel [cart m/s, hinge rad/s] to pendulum i's velocity now (an impulsive push)."""
+        self.envs[i].data.qvel[:] += np.asarray(dqvel, dtype=np.float64)
+        self.obs[i] = self.envs[i]._get_obs()
+
+    def scale_model(self, i: int, pole_mass: float = 1.0, gear: float = 1.0, cart_damping: float = 1.0) -> None:
+        """Edit pendulum i's own MuJoCo model: pole mass and inertia, actuator gear, cart damping; then mj_setConst."""
+        import mujoco
+
+        env = self.envs[i]
+        m = env.model
+        pole = m.body("pole").id
+        m.body_mass[pole] *= pole_mass  # a denser pole of the same shape: inertia scales with the mass
+        m.body_inertia[pole] *= pole_mass
+        m.actuator_gear[0, 0] *= gear
+        m.dof_damping[m.joint("slider").dofadr[0]] *= cart_damping
+        mujoco.mj_setConst(m, env.data)

@@ -24,16 +24,60 @@ class Trajectories:
         return self.obs[:, :-1][mask]
 
 
+@dataclass(frozen=True)
+class Perturbations:
+    """Per-episode disturbances of a batch of rollouts; every field holds one entry per episode.
+
+    kicks (E, T): added to theta_dot (rad/s) just before step t's observation; sensor_noise: std of the Gaussian
+    noise on each observation entry the policy sees (the failure rule and the recorded states stay true);
+    init_noise: reset half-width; pole_mass, gear, cart_damping: multipliers of the MuJoCo model's values.
+    """
+
+    kicks: np.ndarray | None = None
+    sensor_noise: np.ndarray | None = None
+    init_noise: np.ndarray | None = None
+    pole_mass: np.ndarray | None = None
+    gear: np.ndarray | None = None
+    cart_damping: np.ndarray | None = None
+
+
+def sample_perturbations(episodes: int, steps: int, rng: np.random.Generator, push: float = 0.0, pushes: int = 2,
+                         reset_width: float = 0.0, sensor_noise: float = 0.0, model_spread: float = 0.0):
+    """Random perturbations for training data: pushes U(-push, push) at uniform steps, reset width U(0.01, w),
+    sensor sigma U(0, s), each model multiplier log-uniform in [1/(1+m), 1+m]; None when all are off."""
+    if not (push > 0 or reset_width > plant.RESET_NOISE or sensor_noise > 0 or model_spread > 0):
+        return None
+    kicks = None
+    if push > 0 and pushes > 0:
+        kicks = np.zeros((episodes, steps))
+        at = rng.integers(0, steps, size=(episodes, pushes))
+        np.add.at(kicks, (np.repeat(np.arange(episodes), pushes), at.ravel()), rng.uniform(-push, push, at.size))
+    width = rng.uniform(plant.RESET_NOISE, reset_width, episodes) if reset_width > plant.RESET_NOISE else None
+    sigma = rng.uniform(0.0, sensor_noise, episodes) if sensor_noise > 0 else None
+    scales = [np.exp(rng.uniform(-np.log1p(model_spread), np.log1p(model_spread), episodes)) if model_spread > 0 else None
+              for _ in range(3)]
+    return Perturbations(kicks, sigma, width, *scales)
+
+
 def rollout(policy, episodes: int, steps: int = plant.EPISODE_STEPS, seed: int = 0,
-            init_noise: float = plant.RESET_NOISE, action_noise: float = 0.0, labeler=None):
-    """Run policy (obs batch -> actions) on `episodes` pendulums seeded seed, seed+1, ...
+            init_noise: float = plant.RESET_NOISE, action_noise: float = 0.0, labeler=None,
+            perturbations: Perturbations | None = None, reset_seeds=None):
+    """Run policy (obs batch -> actions) on `episodes` pendulums seeded seed, seed+1, ... (or reset_seeds)
 
     With action_noise > 0 the executed action is policy + N(0, sigma) (seeded); with a labeler the clean
-    labels labeler(obs) are recorded too and returned as a second value.
+    labels labeler(true obs) are recorded too and returned as a second value. perturbations: see Perturbations.
     """
+    pert = perturbations or Perturbations()
     batch = plant.PlantBatch(episodes, init_noise=init_noise)
-    obs_t = batch.reset([seed + i for i in range(episodes)])
+    if pert.pole_mass is not None or pert.gear is not None or pert.cart_damping is not None:
+        ones = np.ones(episodes)
+        for i, (m, g, d) in enumerate(zip(*(ones if a is None else a for a in (pert.pole_mass, pert.gear,
+                                                                              pert.cart_damping)))):
+            batch.scale_model(i, pole_mass=float(m), gear=float(g), cart_damping=float(d))
+    seeds = [seed + i for i in range(episodes)] if reset_seeds is None else [int(s) for s in reset_seeds]
+    obs_t = batch.reset(seeds, init_noise=pert.init_noise)
     rng = np.random.default_rng([seed, 7919])
+    sensor_rng = np.random.default_rng([seed, 7920])
     obs = np.full((episodes, steps + 1, len(plant.OBS_NAMES)), np.nan)
     act = np.full((episodes, steps), np.nan)
     labels = np.full((episodes, steps), np.nan) if labeler is not None else None
@@ -44,11 +88,19 @@ def rollout(policy, episodes: int, steps: int = plant.EPISODE_STEPS, seed: int =
         alive = np.flatnonzero(batch.alive)
         if len(alive) == 0:
             break
+        if pert.kicks is not None and t < pert.kicks.shape[1]:
+            for i in alive[pert.kicks[alive, t] != 0]:
+                batch.kick(i, (0.0, pert.kicks[i, t]))
+                obs_t[i] = batch.obs[i]
+                obs[i, t] = obs_t[i]
+        seen = obs_t
+        if pert.sensor_noise is not None:
+            seen = obs_t + pert.sensor_noise[:, None] * sensor_rng.normal(size=obs_t.shape)
         u = np.zeros(episodes)
-        u[alive] = policy(obs_t[alive])
+        u[alive] = policy(seen[alive])
         act[alive, t] = u[alive]
         if labels is not None:
-            labels[alive, t] = u[alive] if labeler is policy else labeler(obs_t[alive])
+            labels[alive, t] = u[alive] if labeler is policy and seen is obs_t else labeler(obs_t[alive])
         if action_noise > 0:
             u = u + rng.normal(0.0, action_noise, size=episodes)
         obs_t, r = batch.step(u)
@@ -60,12 +112,14 @@ def rollout(policy, episodes: int, steps: int = plant.EPISODE_STEPS, seed: int =
 
 
 def noisy_oracle(teacher_act, episodes: int, steps: int, sigma: float, seed: int,
-                 init_noise: float = plant.RESET_NOISE, emphasis_seconds: float = 2.0, emphasis_weight: float = 3.0):
-    """States visited while executing teacher + N(0, sigma), labelled with the clean teacher action.
+                 init_noise: float = plant.RESET_NOISE, emphasis_seconds: float = 2.0, emphasis_weight: float = 3.0,
+                 perturbations: Perturbations | None = None):
+    """States visited while executing teacher + N(0, sigma), labelled with the clean teacher action (true state).
 
     Returns (states (N,4), labels (N,), weights (N,)); the first emphasis_seconds of each episode weigh more.
     """
-    traj, labels = rollout(teacher_act, episodes, steps, seed, init_noise, action_noise=sigma, labeler=teacher_act)
+    traj, labels = rollout(teacher_act, episodes, steps, seed, init_noise, action_noise=sigma, labeler=teacher_act,
+                           perturbations=perturbations)
     mask = ~np.isnan(traj.act)
     states = traj.obs[:, :-1][mask]
     y = labels[mask]

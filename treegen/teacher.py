@@ -268,3 +268,23 @@ class Teacher:
             o = torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32)
             a = torch.as_tensor(np.asarray(actions, dtype=np.float32).reshape(-1, 1))
             return self.critic(o, a).numpy()[:, 0].astype(np.float64)
+
+
+def load_teacher(directory: Path | str = SHIPPED_TEACHER):
+    """The teacher in a folder, by teacher.json's "kind": "td3" (the default, torch weights) or "lqr" (treegen.lqr)."""
+    directory = Path(directory)
+    path = directory / "teacher.json"
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise TreegenError(f"{directory}: no teacher here (teacher.json missing)") from None
+    except (OSError, ValueError) as e:
+        raise TreegenError(f"{path}: cannot read teacher metadata ({e})") from None
+    kind = meta.get("kind", "td3") if isinstance(meta, dict) else None
+    if kind == "td3":
+        return Teacher(directory)
+    if kind == "lqr":
+        from treegen.lqr import LQRTeacher
+
+        return LQRTeacher(directory)
+    raise TreegenError(f"{path}: field 'kind': unknown teacher kind {kind!r} (known: td3, lqr)")

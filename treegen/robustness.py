@@ -1,0 +1,340 @@
+"""Robustness margins: severity ladders, one axis at a time, for a tree file, an FMU or a teacher folder.
+
+Each level runs N episodes (the same reset seeds at every level and for every policy); a level passes when every
+episode survives. The margin is the last level of the unbroken run of passing levels counted from the mildest.
+Model edits go through the MuJoCo model (plant.PlantBatch.scale_model), never re-implemented physics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from treegen import __version__, plant
+from treegen.errors import TreegenError
+
+FORMAT = "treegen.robustness"
+VERSION = 1
+SCHEMA = {
+    "config": "the settings of the run (RobustnessConfig)",
+    "axes": "axis name -> {description, unit, levels (mildest first)}",
+    "policies": "policy name -> {source, kind, sha256, axes: axis -> {success, margin, saturated, "
+                "sign_switches_per_s_deadband, max_abs_theta, max_abs_x} (lists aligned with the axis' levels)}",
+    "margin": "the last level of the unbroken run of 100% success from the mildest level; null when the mildest fails",
+    "saturated": "true when every level passed: the true margin is at least the last level",
+}
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    description: str
+    unit: str
+    levels: tuple[float, ...]  # mildest first
+
+
+AXES = {a.name: a for a in (
+    Axis("push", "kick added to theta_dot at each push step, +p then -p (odd episodes: -p then +p)", "rad/s",
+         (0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5, 2.0, 2.5)),
+    Axis("sensor_noise", "std of Gaussian noise on every observed entry; failure uses the true state", "sigma",
+         (0.0, 0.005, 0.01, 0.02, 0.04, 0.06, 0.08, 0.1)),
+    Axis("reset_width", "half-width of the uniform reset of qpos and qvel", "",
+         (0.01, 0.03, 0.05, 0.1, 0.15, 0.17, 0.19)),
+    Axis("pole_mass", "pole mass and inertia multiplier", "x", (1.0, 2.0, 3.0, 5.0, 8.0, 12.0)),
+    Axis("gear", "actuator gear multiplier (force per unit action)", "x", (1.0, 0.6, 0.4, 0.3, 0.2, 0.1)),
+    Axis("cart_damping", "cart (slider) damping multiplier", "x", (1.0, 5.0, 20.0, 100.0)),
+)}
+
+
+@dataclass
+class RobustnessConfig:
+    """Settings of a robustness run; levels=None takes each axis' default ladder."""
+
+    episodes: int = 20
+    steps: int = plant.EPISODE_STEPS
+    seed: int = 2000  # episode i of every level resets with seed + i
+    push_steps: tuple[int, ...] = (300, 600)
+    axes: tuple[str, ...] = tuple(AXES)
+    levels: dict = field(default_factory=dict)  # axis -> tuple of levels, mildest first
+
+    def ladder(self, axis: str) -> tuple[float, ...]:
+        return tuple(float(v) for v in self.levels.get(axis, AXES[axis].levels))
+
+
+def validate_config(cfg: RobustnessConfig) -> None:
+    """Range checks before any work; a bad setting is a TreegenError naming it."""
+    if cfg.episodes < 1:
+        raise TreegenError(f"setting --episodes={cfg.episodes} is out of range (at least 1)")
+    if cfg.steps < 1:
+        raise TreegenError(f"setting --steps={cfg.steps} is out of range (at least 1)")
+    for s in cfg.push_steps:
+        if not 0 <= s < cfg.steps:
+            raise TreegenError(f"setting --push-steps: step {s} is outside the episode (0..{cfg.steps - 1})")
+    for a in list(cfg.axes) + list(cfg.levels):
+        if a not in AXES:
+            raise TreegenError(f"unknown axis {a!r}; choose from {', '.join(AXES)}")
+    if not cfg.axes:
+        raise TreegenError("no axis to run")
+    for a in cfg.axes:
+        lv = cfg.ladder(a)
+        if not lv or not all(np.isfinite(lv)):
+            raise TreegenError(f"axis {a}: levels {list(lv)} must be finite numbers, at least one")
+        if a in ("push", "sensor_noise") and min(lv) < 0:
+            raise TreegenError(f"axis {a}: levels must be >= 0, got {list(lv)}")
+        if a == "reset_width" and not all(0 <= v < plant.THETA_LIMIT for v in lv):
+            raise TreegenError(f"axis reset_width: levels must be in [0, {plant.THETA_LIMIT}), got {list(lv)}")
+        if a in ("pole_mass", "gear", "cart_damping") and min(lv) <= 0:
+            raise TreegenError(f"axis {a}: multipliers must be > 0, got {list(lv)}")
+
+
+def margin(levels, success) -> tuple[float | None, bool]:
+    """(last level of the unbroken run of 100% success from the first level, whether every level passed)."""
+    last = None
+    for lv, s in zip(levels, success):
+        if s < 1.0:
+            return last, False
+        last = lv
+    return last, True
+
+
+NOMINAL = {"push": 0.0, "sensor_noise": 0.0, "reset_width": plant.RESET_NOISE, "pole_mass": 1.0, "gear": 1.0,
+           "cart_damping": 1.0}
+
+
+def ladder_perturbations(cfg: RobustnessConfig):
+    """Every (axis, level) cell as rows of one batch: (cells [(axis, level, run index)], runs, Perturbations).
+
+    A level equal to the nominal plant on its axis is the same experiment on every axis, so it runs once.
+    """
+    from treegen.rollouts import Perturbations
+
+    runs: list[tuple] = []
+    cells = []
+    for a in cfg.axes:
+        for lv in cfg.ladder(a):
+            spec = tuple(sorted({**NOMINAL, a: lv}.items()))
+            if spec not in runs:
+                runs.append(spec)
+            cells.append((a, lv, runs.index(spec)))
+    n, E = cfg.episodes, cfg.episodes * len(runs)
+    cols = {k: np.full(E, v) for k, v in NOMINAL.items()}
+    for r, spec in enumerate(runs):
+        for k, v in spec:
+            cols[k][r * n:(r + 1) * n] = v
+    kicks = np.zeros((E, cfg.steps))
+    sign = np.tile(np.where(np.arange(n) % 2 == 0, 1.0, -1.0), len(runs))  # odd episodes are pushed the other way
+    for j, s in enumerate(cfg.push_steps):
+        kicks[:, s] += cols["push"] * sign * (1.0 if j % 2 == 0 else -1.0)
+    used = {a for a, _, _ in cells}
+    pert = Perturbations(kicks=kicks if "push" in used else None,
+                         sensor_noise=cols["sensor_noise"] if "sensor_noise" in used else None,
+                         init_noise=cols["reset_width"] if "reset_width" in used else None,
+                         **{k: (cols[k] if k in used else None) for k in ("pole_mass", "gear", "cart_damping")})
+    return cells, len(runs), pert
+
+
+def run_ladders(act, cfg: RobustnessConfig) -> dict:
+    """All ladders for one batch policy (obs (n,4) -> forces (n,)); axis -> per-level metrics and margin."""
+    from treegen.evaluate import closed_loop_metrics
+    from treegen.rollouts import Trajectories, rollout
+
+    validate_config(cfg)
+    cells, n_runs, pert = ladder_perturbations(cfg)
+    n = cfg.episodes
+    # every run's episode i resets with seed cfg.seed + i, so levels differ only by the perturbation
+    seeds = np.tile(cfg.seed + np.arange(n), n_runs)
+    traj = rollout(act, len(seeds), cfg.steps, seed=cfg.seed, perturbations=pert, reset_seeds=seeds)
+    out: dict = {}
+    for a, lv, r in cells:
+        rows = slice(r * n, (r + 1) * n)
+        m = closed_loop_metrics(Trajectories(traj.obs[rows], traj.act[rows], traj.rewards[rows], traj.lengths[rows]),
+                                cfg.steps)
+        ax = out.setdefault(a, {"levels": [], "success": [], "sign_switches_per_s_deadband": [], "max_abs_theta": [],
+                                "max_abs_x": []})
+        ax["levels"].append(lv)
+        for k in ("success", "sign_switches_per_s_deadband", "max_abs_theta", "max_abs_x"):
+            ax[k].append(m["success_rate" if k == "success" else k])
+    for a, ax in out.items():
+        ax["margin"], ax["saturated"] = margin(ax["levels"], ax["success"])
+    return out
+
+
+# --- policies ------------------------------------------------------------------------------------
+@dataclass
+class Policy:
+    name: str
+    kind: str  # tree | fmu | teacher
+    source: str
+    sha256: str
+    act: object
+    close: object = None
+
+
+def load_policy(path) -> Policy:
+    """A tree file, an FMU (run through fmpy) or a teacher folder, as a batch policy; errors are TreegenErrors."""
+    import hashlib
+
+    p = Path(path)
+    if p.is_dir():
+        from treegen.teacher import load_teacher
+
+        t = load_teacher(p)
+        return Policy(f"teacher ({t.meta.get('kind', 'td3')})", "teacher", str(p), t.digest, t.act)
+    if not p.is_file():
+        raise TreegenError(f"{p}: no such file or folder (give a tree file, an FMU or a teacher folder)")
+    if p.suffix.lower() == ".fmu":
+        from treegen.cosim import FmuController
+
+        ctrl = FmuController(p, plant.OBS_NAMES, plant.ACTION_NAME)
+        ctrl.reset()
+
+        def fmu_act(obs):  # the exported tree is memoryless, so one instance serves every pendulum in turn
+            return np.array([ctrl.act(o) for o in np.asarray(obs, dtype=np.float64)])
+
+        return Policy("fmu", "fmu", str(p), hashlib.sha256(p.read_bytes()).hexdigest(), fmu_act, ctrl.close)
+    from treegen import tree as tree_mod
+
+    t = tree_mod.load(p)
+    if tuple(t.inputs) != plant.OBS_NAMES:
+        raise TreegenError(f"{p}: field 'inputs': {list(t.inputs)} are not the pendulum's observation "
+                           f"{list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
+    return Policy("tree", "tree", str(p), t.sha256, t.predict)
+
+
+def robustness(policy_path, cfg: RobustnessConfig, teacher_dir=None, with_teacher: bool = True) -> dict:
+    """Ladders for the policy and, beside it, the teacher (unless the policy is that teacher)."""
+    from treegen.teacher import SHIPPED_TEACHER
+
+    validate_config(cfg)
+    policies = [load_policy(policy_path)]
+    try:
+        if with_teacher:
+            teacher = load_policy(Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER)
+            if teacher.sha256 != policies[0].sha256:
+                policies.append(teacher)
+        result = {"format": FORMAT, "version": VERSION, "schema": SCHEMA, "treegen_version": __version__,
+                  "config": _config_dict(cfg),
+                  "axes": {a: {"description": AXES[a].description, "unit": AXES[a].unit, "levels": list(cfg.ladder(a))}
+                           for a in cfg.axes},
+                  "policies": {}}
+        for pol in policies:
+            result["policies"][pol.name] = {"source": pol.source, "kind": pol.kind, "sha256": pol.sha256,
+                                            "axes": run_ladders(pol.act, cfg)}
+    finally:
+        for pol in policies:
+            if pol.close:
+                pol.close()
+    return result
+
+
+def _config_dict(cfg: RobustnessConfig) -> dict:
+    d = dataclasses.asdict(cfg)
+    d["push_steps"] = list(cfg.push_steps)
+    d["axes"] = list(cfg.axes)
+    d["levels"] = {a: list(cfg.ladder(a)) for a in cfg.axes}
+    return d
+
+
+# --- output --------------------------------------------------------------------------------------
+def format_margin(ax: dict) -> str:
+    if ax["margin"] is None:
+        first = ax["success"][0]
+        return f"none ({first:.0%} at {ax['levels'][0]:g})"
+    text = f"{ax['margin']:g}"
+    if ax["saturated"]:
+        return f">= {text}"
+    nxt = ax["levels"][ax["levels"].index(ax["margin"]) + 1]
+    return f"{text} ({ax['success'][ax['levels'].index(ax['margin']) + 1]:.0%} at {nxt:g})"
+
+
+def format_table(result: dict) -> str:
+    """Markdown: one row per policy, one column per axis, each cell the margin (and the next level's success)."""
+    axes = list(result["axes"])
+    head = "| margin | " + " | ".join(f"{a} ({result['axes'][a]['unit']})" if result["axes"][a]["unit"] else a
+                                      for a in axes) + " |"
+    lines = [head, "|---" * (len(axes) + 1) + "|"]
+    for name, pol in result["policies"].items():
+        lines.append(f"| {name} | " + " | ".join(format_margin(pol["axes"][a]) for a in axes) + " |")
+    n = result["config"]["episodes"]
+    return "\n".join(lines) + (f"\n\n{n} episodes per level; margin = the last level of the unbroken run of 100% "
+                               "success from the mildest level.\n")
+
+
+def plot(result: dict, path: Path) -> None:
+    """Success against severity, one panel per axis, every policy a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    axes = list(result["axes"])
+    cols = min(3, len(axes))
+    rows = (len(axes) + cols - 1) // cols
+    fig, grid = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+    for k, a in enumerate(axes):
+        ax = grid[k // cols][k % cols]
+        for name, pol in result["policies"].items():
+            d = pol["axes"][a]
+            ax.plot(d["levels"], [100 * s for s in d["success"]], marker="o", label=name)
+        info = result["axes"][a]
+        ax.set_xlabel(f"{a} ({info['unit']})" if info["unit"] else a)
+        ax.set_ylabel("success (%)")
+        ax.set_ylim(-5, 105)
+        ax.grid(alpha=0.3)
+    for k in range(len(axes), rows * cols):
+        grid[k // cols][k % cols].axis("off")
+    grid[0][0].legend(fontsize=8)
+    fig.suptitle(f"robustness: {result['config']['episodes']} episodes per level")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+
+
+OUTPUT_FILES = ("robustness.json", "robustness.md", "robustness.png")
+
+
+def check_output_dir(out_dir: Path) -> None:
+    """Refuse a folder treegen did not write (it would be replaced) or one that cannot be written."""
+    out_dir = Path(out_dir)
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise TreegenError(f"{out_dir}: exists and is not a folder")
+        extra = sorted(p.name for p in out_dir.iterdir() if p.name not in OUTPUT_FILES)
+        if extra:
+            raise TreegenError(f"{out_dir}: holds files treegen did not write ({', '.join(extra[:3])}); "
+                               "choose an empty or new folder")
+    parent = out_dir.resolve().parent
+    if not parent.exists():
+        raise TreegenError(f"{out_dir}: the parent folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise TreegenError(f"{out_dir}: the parent folder {parent} is not writable")
+
+
+def write_output(result: dict, out_dir: Path) -> None:
+    """robustness.json, .md and .png written into a fresh sibling folder, then swapped in whole."""
+    from treegen.tree import atomic_write, canonical_json
+
+    out_dir = Path(out_dir)
+    parent = out_dir.resolve().parent
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=parent))
+    os.chmod(tmp, 0o755)
+    try:
+        atomic_write(tmp / "robustness.json", canonical_json(result))
+        atomic_write(tmp / "robustness.md", format_table(result).encode())
+        plot(result, tmp / "robustness.png")
+        old = None
+        if out_dir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old.", dir=parent))
+            os.replace(out_dir, old / "x")
+        os.replace(tmp, out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
