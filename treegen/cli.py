@@ -107,7 +107,7 @@ def _add_robustness(sub) -> None:
     d = RobustnessConfig()
     p = sub.add_parser("robustness", help="severity ladders (pushes, sensor noise, reset width, model edits) and "
                        "the margin on each, beside the teacher")
-    p.add_argument("policy", type=Path, help="a tree file, an exported FMU, or a teacher folder")
+    p.add_argument("policy", type=Path, nargs="+", help="tree files, exported FMUs or teacher folders (one table)")
     p.add_argument("--out", type=Path, required=True, help="folder for robustness.json, .md and .png")
     p.add_argument("--episodes", type=positive_int, default=d.episodes, help="episodes per level (default %(default)s)")
     p.add_argument("--steps", type=positive_int, default=d.steps, help="steps per episode (default %(default)s)")

@@ -13,6 +13,8 @@ from treegen import __version__, features, plant
 from treegen.features import DEFAULT_KD, FEATURE_SETS
 from treegen.errors import TreegenError
 
+LEAF_KINDS = ("constant", "affine")
+
 
 @dataclass
 class DistillConfig:
@@ -33,6 +35,16 @@ class DistillConfig:
     viper: bool = False  # VIPER's Q-weighted resampling
     q_grid: int = 21  # actions on which the critic's Q range is measured
     validation_episodes: int = 50  # closed-loop episodes that pick the best DAgger iterate
+    # perturbation-aware data: every data and validation rollout runs under these (all 0: nominal, as before)
+    perturb_push: float = 0.0  # rad/s: kicks on theta_dot drawn U(-p, p) ...
+    perturb_pushes: int = 2  # ... this many per episode, at uniform random steps
+    perturb_reset: float = 0.0  # reset half-width drawn U(0.01, w) per episode (0: the nominal 0.01)
+    perturb_sensor_noise: float = 0.0  # observation noise sigma drawn U(0, s) per episode; labels use the true state
+    perturb_model: float = 0.0  # pole mass, gear, cart damping each x log-uniform in [1/(1+m), 1+m]
+    # leaves: "constant" (scikit-learn's leaf means) or "affine" (a clipped ridge least-squares law per leaf)
+    leaves: str = "constant"
+    affine_ridge: float = 1e-4  # ridge penalty on the standardised law coefficients, relative to the leaf's weight
+    affine_min_samples: int = 50  # a leaf with fewer samples keeps its constant
 
 
 def add_config_arguments(parser: argparse.ArgumentParser, defaults: DistillConfig) -> None:
@@ -44,6 +56,8 @@ def add_config_arguments(parser: argparse.ArgumentParser, defaults: DistillConfi
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default)
         elif f.name == "features":
             parser.add_argument(flag, choices=FEATURE_SETS, default=default)
+        elif f.name == "leaves":
+            parser.add_argument(flag, choices=LEAF_KINDS, default=default)
         else:
             parser.add_argument(flag, type=type(default), default=default, help=f"default {default}")
 
@@ -59,7 +73,15 @@ def validate_config(cfg: DistillConfig) -> None:
               ("sigma", cfg.sigma >= 0 and np.isfinite(cfg.sigma)), ("kd", np.isfinite(cfg.kd)),
               ("min_samples_leaf", cfg.min_samples_leaf >= 1), ("dagger_iters", cfg.dagger_iters >= 0),
               ("q_grid", cfg.q_grid >= 2), ("validation_episodes", cfg.validation_episodes >= 1),
-              ("init_noise", 0 <= cfg.init_noise < plant.THETA_LIMIT)]
+              ("init_noise", 0 <= cfg.init_noise < plant.THETA_LIMIT),
+              ("perturb_push", cfg.perturb_push >= 0 and np.isfinite(cfg.perturb_push)),
+              ("perturb_pushes", cfg.perturb_pushes >= 0),
+              ("perturb_reset", 0 <= cfg.perturb_reset < plant.THETA_LIMIT),
+              ("perturb_sensor_noise", 0 <= cfg.perturb_sensor_noise <= 1),
+              ("perturb_model", 0 <= cfg.perturb_model <= 10),
+              ("leaves", cfg.leaves in LEAF_KINDS),
+              ("affine_ridge", cfg.affine_ridge >= 0 and np.isfinite(cfg.affine_ridge)),
+              ("affine_min_samples", cfg.affine_min_samples >= 2)]
     for name, ok in checks:
         if not ok:
             raise TreegenError(f"setting --{name.replace('_', '-')}={getattr(cfg, name)!r} is out of range")
@@ -82,7 +104,58 @@ def _fit(cfg: DistillConfig, feats, states, labels, weights):
     model = DecisionTreeRegressor(max_depth=cfg.max_depth, min_samples_leaf=cfg.min_samples_leaf,
                                   random_state=cfg.seed)
     model.fit(X, labels, sample_weight=weights)
-    return tree_from_sklearn(model, feats)
+    tree = tree_from_sklearn(model, feats)
+    return fit_affine_leaves(tree, states, labels, weights, cfg) if cfg.leaves == "affine" else tree
+
+
+def law_features(feats) -> list[int]:
+    """The features a leaf law is written over: the raw inputs (derived features are their linear combinations)."""
+    return [k for k, f in enumerate(feats) if len(f.terms) == 1 and f.terms[0][1] == 1.0 and f.bias == 0.0]
+
+
+def fit_affine_leaves(tree, states: np.ndarray, labels: np.ndarray, weights: np.ndarray, cfg: DistillConfig):
+    """Keep the tree's partition; give each leaf with enough samples a weighted ridge least-squares law.
+
+    The law is fitted on standardised features (so the ridge treats them alike) and written back in raw units.
+    """
+    from treegen.tree import Node, Tree
+
+    X, leaf_of = tree.feature_values(states), tree.apply(states)
+    cols = law_features(tree.features)
+    nodes = list(tree.nodes)
+    for nd in tree.leaves:
+        rows = np.flatnonzero(leaf_of == nd.id)
+        if len(rows) < cfg.affine_min_samples:
+            continue
+        Z, y, w = X[np.ix_(rows, cols)], labels[rows], weights[rows]
+        wsum = w.sum()
+        mu = w @ Z / wsum
+        sd = np.sqrt(w @ (Z - mu) ** 2 / wsum)
+        sd = np.where(sd > 0, sd, 1.0)
+        Zs = (Z - mu) / sd
+        ybar = float(w @ y / wsum)
+        gram = (Zs * w[:, None]).T @ Zs + cfg.affine_ridge * wsum * np.eye(len(cols))
+        coef = np.linalg.solve(gram, (Zs * w[:, None]).T @ (y - ybar)) / sd
+        bias = ybar - float(coef @ mu)
+        law = tuple((k, float(c)) for k, c in zip(cols, coef) if c != 0.0)
+        if law and np.all(np.isfinite(coef)) and np.isfinite(bias):
+            nodes[nd.id] = Node(id=nd.id, value=float(bias), samples=nd.samples, law=law)
+    return Tree(tree.inputs, tree.features, tuple(nodes), tree.action_name, tree.action_low, tree.action_high,
+                dict(tree.provenance))
+
+
+def is_perturbed(cfg: DistillConfig) -> bool:
+    return (cfg.perturb_push > 0 and cfg.perturb_pushes > 0) or cfg.perturb_reset > plant.RESET_NOISE \
+        or cfg.perturb_sensor_noise > 0 or cfg.perturb_model > 0
+
+
+def sampled_perturbations(cfg: DistillConfig, episodes: int, steps: int, seed: int):
+    """The perturbations of one batch of data or validation rollouts, seeded; None when the config has none."""
+    from treegen.rollouts import sample_perturbations
+
+    return sample_perturbations(episodes, steps, np.random.default_rng([seed, 3]), push=cfg.perturb_push,
+                                pushes=cfg.perturb_pushes, reset_width=cfg.perturb_reset,
+                                sensor_noise=cfg.perturb_sensor_noise, model_spread=cfg.perturb_model)
 
 
 def distill(cfg: DistillConfig, teacher):
@@ -92,9 +165,12 @@ def distill(cfg: DistillConfig, teacher):
 
     validate_config(cfg)
     rng = np.random.default_rng([cfg.seed, 1])
+    seed0 = cfg.seed * 10_007
     states, labels, weights = noisy_oracle(teacher.act, cfg.rollout_episodes, cfg.rollout_steps, cfg.sigma,
-                                           seed=cfg.seed * 10_007, init_noise=cfg.init_noise,
-                                           emphasis_seconds=cfg.emphasis_seconds, emphasis_weight=cfg.emphasis_weight)
+                                           seed=seed0, init_noise=cfg.init_noise,
+                                           emphasis_seconds=cfg.emphasis_seconds, emphasis_weight=cfg.emphasis_weight,
+                                           perturbations=sampled_perturbations(cfg, cfg.rollout_episodes,
+                                                                               cfg.rollout_steps, seed0))
     feats = features.build(cfg.features, cfg.kd, states, labels)
 
     def fit(s, y, w):
@@ -106,24 +182,39 @@ def distill(cfg: DistillConfig, teacher):
 
     tree = fit(states, labels, weights)
     info = {"samples": int(len(states)), "iterations": []}
+    if cfg.leaves == "affine":
+        info["leaves"] = {"kind": "affine", "law_features": [feats[k].name for k in law_features(feats)],
+                          "fit": "weighted ridge least squares on standardised features, clipped at evaluation",
+                          "ridge": cfg.affine_ridge, "min_samples": cfg.affine_min_samples}
+    perturbed = is_perturbed(cfg)
     if cfg.dagger_iters:
         val_seed = 500_000 + cfg.seed * 1000
+        val_pert = sampled_perturbations(cfg, cfg.validation_episodes, plant.EPISODE_STEPS, val_seed + 100_000)
         best, best_key, best_it = tree, None, 0
         for it in range(cfg.dagger_iters + 1):
             val = closed_loop_metrics(rollout(tree.predict, cfg.validation_episodes, plant.EPISODE_STEPS, val_seed),
                                       plant.EPISODE_STEPS)
-            key = (val["success_rate"], val["mean_return"], -val["sign_switches_per_s_deadband"])
-            info["iterations"].append({"iteration": it, "samples": int(len(states)),
-                                       "validation_success": val["success_rate"],
-                                       "validation_return": val["mean_return"]})
+            row = {"iteration": it, "samples": int(len(states)), "validation_success": val["success_rate"],
+                   "validation_return": val["mean_return"]}
+            pert_success = 1.0
+            if perturbed:  # the same seeds under the sampled perturbations: selection counts both
+                pv = closed_loop_metrics(rollout(tree.predict, cfg.validation_episodes, plant.EPISODE_STEPS,
+                                                 val_seed + 100_000, perturbations=val_pert), plant.EPISODE_STEPS)
+                pert_success = pv["success_rate"]
+                row["validation_perturbed_success"] = pert_success
+            info["iterations"].append(row)
+            key = (val["success_rate"] + pert_success, val["success_rate"], val["mean_return"],
+                   -val["sign_switches_per_s_deadband"])
             if best_key is None or key > best_key:
                 best, best_key, best_it = tree, key, it
-            if it == cfg.dagger_iters or val["success_rate"] == 1.0:
+            if it == cfg.dagger_iters or (val["success_rate"] == 1.0 and pert_success == 1.0):
                 break
-            # DAgger: states the student visits (with the same exploration noise), labelled by the teacher
-            traj = rollout(tree.predict, cfg.rollout_episodes, cfg.rollout_steps,
-                           seed=cfg.seed * 10_007 + 100_000 * (it + 1), init_noise=cfg.init_noise,
-                           action_noise=cfg.sigma)
+            # DAgger: states the student visits (same exploration noise and perturbations), labelled by the teacher
+            # at the true state
+            seed_it = seed0 + 100_000 * (it + 1)
+            traj = rollout(tree.predict, cfg.rollout_episodes, cfg.rollout_steps, seed=seed_it,
+                           init_noise=cfg.init_noise, action_noise=cfg.sigma,
+                           perturbations=sampled_perturbations(cfg, cfg.rollout_episodes, cfg.rollout_steps, seed_it))
             new = traj.visited_states()
             states = np.concatenate([states, new])
             labels = np.concatenate([labels, teacher.act(new)])
@@ -131,6 +222,9 @@ def distill(cfg: DistillConfig, teacher):
             tree = fit(states, labels, weights)
         tree = best
         info["selected_iteration"] = best_it
+    if cfg.leaves == "affine":
+        info["leaves"]["affine_leaves"] = sum(nd.is_affine for nd in tree.leaves)
+        info["leaves"]["constant_leaves"] = len(tree.leaves) - info["leaves"]["affine_leaves"]
     return tree, info
 
 
@@ -140,11 +234,11 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
 
     from treegen import tree as tree_mod
     from treegen.evaluate import evaluate_policy, heldout_states, tree_summary, write_json
-    from treegen.teacher import SHIPPED_TEACHER, Teacher
+    from treegen.teacher import SHIPPED_TEACHER, load_teacher
 
     torch.set_num_threads(1)
     teacher_dir = Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER
-    teacher = Teacher(teacher_dir)
+    teacher = load_teacher(teacher_dir)
     tree, info = distill(cfg, teacher)
     heldout = heldout_states(teacher)
     tree_m, _ = evaluate_policy(tree.predict, teacher, episodes, heldout=heldout)
@@ -153,7 +247,8 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
     tree.provenance = {
         "treegen_version": __version__,
         "teacher": {"sha256": teacher.digest, "env_id": teacher.meta.get("env_id"), "seed": teacher.meta.get("seed"),
-                    "steps": teacher.meta.get("steps")},
+                    "steps": teacher.meta.get("steps"),
+                    **({"kind": teacher.meta["kind"]} if teacher.meta.get("kind", "td3") != "td3" else {})},
         "distill": dataclasses.asdict(cfg),
         "data": info,
         "metrics": tree_m,

@@ -91,13 +91,13 @@ def tree_summary(tree) -> dict:
 def evaluate_tree_file(tree_path, teacher_dir=None, episodes: int = 50, seed: int = EVAL_SEED, report=None) -> dict:
     """Tree and teacher side by side on the same seeds; optionally written as JSON."""
     from treegen import tree as tree_mod
-    from treegen.teacher import SHIPPED_TEACHER, Teacher
+    from treegen.teacher import SHIPPED_TEACHER, load_teacher
 
     t = tree_mod.load(tree_path)
     if tuple(t.inputs) != plant.OBS_NAMES:
         raise TreegenError(f"{tree_path}: field 'inputs': {list(t.inputs)} are not the pendulum's observation "
                            f"{list(plant.OBS_NAMES)}, so it cannot be run in closed loop")
-    teacher = Teacher(teacher_dir or SHIPPED_TEACHER)
+    teacher = load_teacher(teacher_dir or SHIPPED_TEACHER)
     heldout = heldout_states(teacher)
     tree_m, _ = evaluate_policy(t.predict, teacher, episodes, seed=seed, heldout=heldout)
     tree_m.update(tree_summary(t))

@@ -207,17 +207,24 @@ def load_policy(path) -> Policy:
     return Policy("tree", "tree", str(p), t.sha256, t.predict)
 
 
-def robustness(policy_path, cfg: RobustnessConfig, teacher_dir=None, with_teacher: bool = True) -> dict:
-    """Ladders for the policy and, beside it, the teacher (unless the policy is that teacher)."""
+def robustness(policy_paths, cfg: RobustnessConfig, teacher_dir=None, with_teacher: bool = True) -> dict:
+    """Ladders for each policy (a path or a list of paths) and, beside them, the teacher (unless it is one of them)."""
     from treegen.teacher import SHIPPED_TEACHER
 
     validate_config(cfg)
-    policies = [load_policy(policy_path)]
+    paths = [policy_paths] if isinstance(policy_paths, (str, Path)) else list(policy_paths)
+    policies: list[Policy] = []
     try:
+        for p in paths:
+            policies.append(load_policy(p))
         if with_teacher:
             teacher = load_policy(Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER)
-            if teacher.sha256 != policies[0].sha256:
+            if teacher.sha256 not in {pol.sha256 for pol in policies}:
                 policies.append(teacher)
+        names = [pol.name for pol in policies]
+        for pol in policies:  # distinct row names: the file or folder name where the kinds repeat
+            if names.count(pol.name) > 1:
+                pol.name = f"{pol.name}: {pol.source}"
         result = {"format": FORMAT, "version": VERSION, "schema": SCHEMA, "treegen_version": __version__,
                   "config": _config_dict(cfg),
                   "axes": {a: {"description": AXES[a].description, "unit": AXES[a].unit, "levels": list(cfg.ladder(a))}

@@ -33,12 +33,12 @@ ABLATION = [
 def _teacher(teacher_dir):
     import torch
 
-    from treegen.teacher import SHIPPED_TEACHER, Teacher
+    from treegen.teacher import SHIPPED_TEACHER, load_teacher
 
     torch.set_num_threads(1)
     key = str(teacher_dir or SHIPPED_TEACHER)
     if key not in _TEACHERS:
-        _TEACHERS[key] = Teacher(teacher_dir or SHIPPED_TEACHER)
+        _TEACHERS[key] = load_teacher(teacher_dir or SHIPPED_TEACHER)
     return _TEACHERS[key]
 
 
