@@ -192,13 +192,18 @@ def _add_sweep(sub) -> None:
     p.add_argument("--jobs", type=int, default=-1, help="joblib workers (-1: all cores)")
     p.add_argument("--grid", choices=("ablation", "default-seeds"), default="ablation")
     p.add_argument("--teacher", type=Path, default=None)
+    p.add_argument("--backend", choices=("joblib", "dask"), default="joblib",
+                   help="joblib: processes here; dask: dask.distributed (see --scheduler)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster here)")
     p.set_defaults(func=_run_sweep)
 
 
 def _run_sweep(a) -> int:
     from treegen.sweep import run_sweep
 
-    table = run_sweep(a.out, grid=a.grid, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, teacher_dir=a.teacher)
+    table = run_sweep(a.out, grid=a.grid, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, teacher_dir=a.teacher,
+                      backend=a.backend, scheduler=a.scheduler)
     print(table)
     return 0
 

@@ -1,6 +1,7 @@
-"""Ablation sweeps: each (setting, data seed) cell is one distil-and-evaluate, run in parallel through joblib.
+"""Ablation sweeps: each (setting, data seed) cell is one distil-and-evaluate, run in parallel.
 
-joblib's backend is pluggable, so `with joblib.parallel_config(backend="dask"):` spreads a large sweep over a cluster.
+Backends: "joblib" (processes on this machine) or "dask" (dask.distributed: a scheduler address, or a LocalCluster
+when none is given). Each cell is a pure function of its settings and seed, so every backend gives the same bytes.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from treegen.distill import DistillConfig
+from treegen.errors import TreegenError
 
 _TEACHERS: dict = {}
 
@@ -57,23 +59,65 @@ def run_cell(overrides: dict, seed: int, episodes: int, teacher_dir=None) -> dic
     return {**m, "leaves": len(tree.leaves), "depth": tree.depth, "seed": seed}
 
 
-def run_sweep(out_dir: Path, grid: str = "ablation", seeds: int = 5, episodes: int = 50, jobs: int = -1,
-              teacher_dir=None) -> str:
-    """Run the grid, write sweep.json and sweep.md into out_dir, return the markdown table."""
-    from joblib import Parallel, delayed
+BACKENDS = ("joblib", "dask")
 
+
+def sweep_cells(grid: str, seeds: int) -> list[tuple[str, dict, int]]:
+    """The (row name, overrides, data seed) cells of a grid, in table order."""
+    rows = [("teacher (TD3)", {"policy": "teacher"})] + (ABLATION if grid == "ablation" else ABLATION[:1])
+    return [(name, ov, s) for name, ov in rows for s in (range(1) if ov.get("policy") else range(seeds))]
+
+
+def run_cells(cells, episodes: int, teacher_dir=None, base: dict | None = None, backend: str = "joblib",
+              jobs: int = -1, scheduler: str | None = None) -> list[dict]:
+    """Every cell's result, in the cells' order, on the chosen backend."""
+    base = dict(base or {})
+    args = [({**base, **ov} if not ov.get("policy") else ov, s, episodes, teacher_dir) for _, ov, s in cells]
+    if backend == "joblib":
+        from joblib import Parallel, delayed
+
+        return Parallel(n_jobs=jobs, verbose=0)(delayed(run_cell)(*a) for a in args)
+    if backend == "dask":
+        from dask.distributed import Client, LocalCluster
+
+        if scheduler:
+            with Client(scheduler) as client:
+                return _gather(client, args)
+        workers = jobs if jobs > 0 else None
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            return _gather(client, args)
+    raise TreegenError(f"unknown sweep backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+
+
+def _gather(client, args) -> list[dict]:
+    # pure=False: equal arguments are still separate cells; gather keeps the submission order
+    futures = [client.submit(run_cell, *a, pure=False) for a in args]
+    return client.gather(futures)
+
+
+def run_sweep(out_dir: Path, grid: str = "ablation", seeds: int = 5, episodes: int = 50, jobs: int = -1,
+              teacher_dir=None, backend: str = "joblib", scheduler: str | None = None, base: dict | None = None) -> str:
+    """Run the grid, write sweep.json and sweep.md into out_dir, return the markdown table.
+
+    base: DistillConfig overrides applied to every cell under its own (for small test sweeps).
+    """
     from treegen.evaluate import write_json
     from treegen.tree import atomic_write
 
-    rows = [("teacher (TD3)", {"policy": "teacher"})] + (ABLATION if grid == "ablation" else ABLATION[:1])
-    cells = [(name, ov, s) for name, ov in rows for s in (range(1) if ov.get("policy") else range(seeds))]
-    results = Parallel(n_jobs=jobs, verbose=0)(delayed(run_cell)(ov, s, episodes, teacher_dir) for _, ov, s in cells)
+    if backend not in BACKENDS:
+        raise TreegenError(f"unknown sweep backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if scheduler and backend != "dask":
+        raise TreegenError("--scheduler needs --backend dask")
+    cells = sweep_cells(grid, seeds)
+    results = run_cells(cells, episodes, teacher_dir, base, backend, jobs, scheduler)
     table: dict = {}
     for (name, ov, s), r in zip(cells, results):
         table.setdefault(name, {"name": name, "overrides": ov, "cells": []})["cells"].append(r)
     out_dir = Path(out_dir)
-    write_json(out_dir / "sweep.json", {"grid": grid, "seeds": seeds, "episodes": episodes,
-                                        "defaults": dataclasses.asdict(DistillConfig()), "rows": list(table.values())})
+    doc = {"grid": grid, "seeds": seeds, "episodes": episodes,
+           "defaults": dataclasses.asdict(DistillConfig(**(base or {}))), "rows": list(table.values())}
+    write_json(out_dir / "sweep.json", doc)
     md = format_markdown(list(table.values()), grid, episodes)
     atomic_write(out_dir / "sweep.md", md.encode())
     return md
