@@ -74,7 +74,7 @@ def test_ladders_on_the_shipped_tree_are_deterministic():
 
 def test_cli_writes_table_json_and_plot(tmp_path, capsys):
     out = tmp_path / "rob"
-    args = [str(TREE), "--out", str(out), "--episodes", "2", "--steps", "60", "--push-steps", "20",
+    args = [str(TREE), "--out", str(out), "--episodes", "2", "--steps", "40", "--push-steps", "20",
             "--axes", "push,reset_width", "--levels", "push=0,40", "--levels", "reset_width=0.01,0.02"]
     assert main(["robustness", *args]) == 0
     doc = json.loads((out / "robustness.json").read_text())
@@ -122,3 +122,10 @@ def test_default_ladders_on_the_shipped_tree_and_teacher():
     result = robustness(TREE, RobustnessConfig())
     for pol in result["policies"].values():
         assert set(pol["axes"]) == set(RobustnessConfig().axes)
+
+
+def test_the_exported_fmu_runs_the_same_ladders_as_its_tree():
+    fmu = ROOT / "generated" / "fmu" / "treegen_controller.fmu"
+    cfg = RobustnessConfig(**TINY, axes=("push", "sensor_noise"), levels={"push": (0.0, 0.6), "sensor_noise": (0.02,)})
+    result = robustness([fmu, TREE], cfg, with_teacher=False)
+    assert result["policies"]["fmu"]["axes"] == result["policies"]["tree"]["axes"]

@@ -31,3 +31,16 @@ def test_unknown_backend_and_stray_scheduler_are_refused(tmp_path):
         run_sweep(tmp_path, backend="ray")
     with pytest.raises(TreegenError, match="--scheduler needs --backend dask"):
         run_sweep(tmp_path, scheduler="tcp://127.0.0.1:1")
+
+
+def test_set_parses_typed_settings_and_refuses_bad_ones():
+    from treegen.sweep import parse_settings
+
+    assert parse_settings(["leaves=affine", "max-depth=3", "viper=true", "perturb_push=0.5"]) == {
+        "leaves": "affine", "max_depth": 3, "viper": True, "perturb_push": 0.5}
+    with pytest.raises(TreegenError, match="expected FIELD=VALUE"):
+        parse_settings(["colour=red"])
+    with pytest.raises(TreegenError, match="is not a int"):
+        parse_settings(["max_depth=deep"])
+    with pytest.raises(TreegenError, match="--leaves="):
+        parse_settings(["leaves=cubic"])

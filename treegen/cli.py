@@ -196,14 +196,16 @@ def _add_sweep(sub) -> None:
                    help="joblib: processes here; dask: dask.distributed (see --scheduler)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a running dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster here)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a DistillConfig setting applied to every cell, e.g. --set leaves=affine (repeatable)")
     p.set_defaults(func=_run_sweep)
 
 
 def _run_sweep(a) -> int:
-    from treegen.sweep import run_sweep
+    from treegen.sweep import parse_settings, run_sweep
 
     table = run_sweep(a.out, grid=a.grid, seeds=a.seeds, episodes=a.episodes, jobs=a.jobs, teacher_dir=a.teacher,
-                      backend=a.backend, scheduler=a.scheduler)
+                      backend=a.backend, scheduler=a.scheduler, base=parse_settings(a.set))
     print(table)
     return 0
 

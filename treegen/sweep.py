@@ -62,9 +62,33 @@ def run_cell(overrides: dict, seed: int, episodes: int, teacher_dir=None) -> dic
 BACKENDS = ("joblib", "dask")
 
 
-def sweep_cells(grid: str, seeds: int) -> list[tuple[str, dict, int]]:
-    """The (row name, overrides, data seed) cells of a grid, in table order."""
-    rows = [("teacher (TD3)", {"policy": "teacher"})] + (ABLATION if grid == "ablation" else ABLATION[:1])
+def parse_settings(items) -> dict:
+    """FIELD=VALUE strings as DistillConfig overrides, typed from the field's default."""
+    defaults = dataclasses.asdict(DistillConfig())
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in defaults:
+            raise TreegenError(f"setting --set {item!r}: expected FIELD=VALUE with FIELD one of DistillConfig's "
+                               f"({', '.join(defaults)})")
+        kind = type(defaults[name])
+        try:
+            out[name] = {"true": True, "false": False}[text.lower()] if kind is bool else kind(text)
+        except (ValueError, KeyError):
+            raise TreegenError(f"setting --set {item!r}: {text!r} is not a {kind.__name__}") from None
+    from treegen.distill import validate_config
+
+    validate_config(DistillConfig(**out))
+    return out
+
+
+def sweep_cells(grid: str, seeds: int, teacher_name: str = "teacher (TD3)", base: dict | None = None):
+    """The (row name, overrides, data seed) cells of a grid, in table order; base settings are named in row 1."""
+    rows = list(ABLATION if grid == "ablation" else ABLATION[:1])
+    if base:
+        rows[0] = ("default with " + ", ".join(f"{k}={v}" for k, v in base.items()), {})
+    rows = [(teacher_name, {"policy": "teacher"})] + rows
     return [(name, ov, s) for name, ov in rows for s in (range(1) if ov.get("policy") else range(seeds))]
 
 
@@ -109,7 +133,8 @@ def run_sweep(out_dir: Path, grid: str = "ablation", seeds: int = 5, episodes: i
         raise TreegenError(f"unknown sweep backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if scheduler and backend != "dask":
         raise TreegenError("--scheduler needs --backend dask")
-    cells = sweep_cells(grid, seeds)
+    kind = str(_teacher(teacher_dir).meta.get("kind", "td3"))
+    cells = sweep_cells(grid, seeds, f"teacher ({kind.upper()})", base)
     results = run_cells(cells, episodes, teacher_dir, base, backend, jobs, scheduler)
     table: dict = {}
     for (name, ov, s), r in zip(cells, results):
