@@ -386,9 +386,12 @@ class SweepConfig:
     out: Path
     seeds: int = 5
     episodes: int = 50
-    jobs: int = -1  # joblib workers, -1: all cores
+    jobs: int = -1  # workers, -1: all cores
     grid: str = "ablation"
     teacher: Path | None = None
+    backend: str = "joblib"  # joblib | dask
+    scheduler: str | None = None  # a running dask scheduler's address (backend dask)
+    settings: dict = field(default_factory=dict)  # DistillConfig overrides for every cell
 
 
 @dataclass
@@ -408,9 +411,10 @@ def sweep(cfg: SweepConfig, log=None) -> SweepResult:
     from treegen.sweep import run_sweep
 
     if log:
-        log(f"sweep: grid {cfg.grid}, {cfg.seeds} data seeds, {cfg.episodes} episodes per cell, jobs {cfg.jobs}")
+        log(f"sweep: grid {cfg.grid}, {cfg.seeds} data seeds, {cfg.episodes} episodes per cell, {cfg.backend} "
+            f"with jobs {cfg.jobs}")
     table = run_sweep(cfg.out, grid=cfg.grid, seeds=cfg.seeds, episodes=cfg.episodes, jobs=cfg.jobs,
-                      teacher_dir=teacher)
+                      teacher_dir=teacher, backend=cfg.backend, scheduler=cfg.scheduler, base=cfg.settings or None)
     if log:
         log(f"sweep: wrote {Path(cfg.out) / 'sweep.json'} and {Path(cfg.out) / 'sweep.md'}")
     return SweepResult(Path(cfg.out), table)
