@@ -1,63 +1,171 @@
-"""Time treegen's verification encoding against a direct IEEE encoding of the same sign properties.
+"""Time `treegen verify` on the default spec against trees of growing depth, and count the spec's caught mutants.
 
-    python bench/bench_verify.py [--tree generated/tree.json] [--spec verify/default.toml] [--limit 2]
+    python bench/bench_verify.py scale [--depths 10 12 14] [--generated-depths 10] [--ci]
+    python bench/bench_verify.py mutants [--tree generated/tree.json] [--spec verify/default.toml]
 
-Both answer the same question for each sign property of the spec; treegen's is linear real arithmetic (the
-float32 cast rewritten, the derived feature in a rounding interval), the direct one puts every input and feature in
-Z3's float64 theory with a literal float32 cast per split. Prints seconds, rlimit and the ratio side by side.
+scale: a deterministic depth-N tree (scikit-learn fitted to the clipped LQR law of the linearised pendulum on
+seeded states of the operating box, features raw + pole_urgency) is written to a temporary folder, exported to
+Python and C when --generated is timed, and verified in a fresh subprocess; wall seconds are printed per row.
+mutants: behaviour-changing mutants of a tree file (each changes the closed-loop controller) and whether the spec
+catches each one (some property does not come out as expected).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
+import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
-import z3
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from treegen import tree as tree_mod  # noqa: E402
-from treegen.verification import spec as spec_mod  # noqa: E402
-from treegen.verification.encoding import LiteralFPDomain, bit_blasting_solver  # noqa: E402
-from treegen.verification.properties import problem_for  # noqa: E402
-from treegen.verification.query import rlimit_count  # noqa: E402
-from treegen.verification.solve import decide  # noqa: E402
+
+LQR_K = np.array([-0.590, -7.592, -1.048, -1.362])  # TEAM.md: dlqr at the origin, u = -K x
+BOX = np.array([[-1.0, 1.0], [-0.2, 0.2], [-1.0, 1.0], [-2.5, 2.5]])
 
 
-def direct(prop, tree) -> tuple[str, float, int]:
-    ctx = z3.Context()
-    dom = LiteralFPDomain(ctx, tree.inputs, prop.box)
-    bad = [nd.id for nd in tree.leaves if not prop.claim.holds(nd.value)]
-    violation = z3.Or([z3.And(dom.path(tree, k)) for k in bad]) if bad else z3.BoolVal(False, ctx)
-    s = bit_blasting_solver(ctx)
-    s.add(*dom.constraints, violation)
+def deep_tree(depth: int, seed: int = 0, n: int = 200_000) -> tree_mod.Tree:
+    """A depth-`depth` tree fitted to clip(-K x, -3, 3) with a sign-flipping wiggle (so leaves stay distinct)."""
+    from sklearn.tree import DecisionTreeRegressor
+
+    from treegen.features import raw_features, pole_urgency
+    from treegen.sklearn_reader import tree_from_sklearn
+
+    rng = np.random.default_rng(seed)
+    x = BOX[:, 0] + (BOX[:, 1] - BOX[:, 0]) * rng.random((n, 4))
+    feats = raw_features() + [pole_urgency(0.2)]
+    fx = tree_mod.feature_values(feats, x)
+    y = np.clip(-(x @ LQR_K) + 0.3 * np.sin(40 * x[:, 0]), -3, 3)
+    model = DecisionTreeRegressor(max_depth=depth, random_state=seed).fit(fx.astype(np.float32), y)
+    return tree_from_sklearn(model, feats, {"bench": f"deep_tree(depth={depth}, seed={seed})"})
+
+
+def timed(cmd: list[str], timeout: float) -> tuple[float, int | str, str]:
     t0 = time.perf_counter()
-    r = s.check()
-    return str(r), time.perf_counter() - t0, rlimit_count(s)
+    try:
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                             env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin:" + str(Path(sys.executable).parent)})
+    except subprocess.TimeoutExpired:
+        return time.perf_counter() - t0, "timeout", ""
+    return time.perf_counter() - t0, run.returncode, (run.stdout + run.stderr).strip().splitlines()[-1:]
+
+
+def verify_cmd(tree: Path, spec: Path, generated: Path | None) -> list[str]:
+    cmd = [sys.executable, "-m", "treegen.cli", "verify", str(tree), "--spec", str(spec), "--no-teacher"]
+    return cmd + (["--generated", str(generated)] if generated else [])
+
+
+def scale(a) -> None:
+    print(f"{'case':44} {'nodes':>6} {'seconds':>8}  exit  last line")
+    if a.ci:
+        s, rc, last = timed(verify_cmd(ROOT / "generated" / "tree.json", a.spec, ROOT / "generated"), a.timeout)
+        print(f"{'CI: generated/ with --generated':44} {255:6d} {s:8.2f}  {rc!s:4}  {last}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for depth in sorted(set(a.depths) | set(a.generated_depths)):
+            t = deep_tree(depth)
+            path = Path(tmp) / f"tree-{depth}.json"
+            tree_mod.save(t, path)
+            if depth in a.depths:
+                s, rc, last = timed(verify_cmd(path, a.spec, None), a.timeout)
+                print(f"{'depth ' + str(depth) + ', default spec':44} {len(t.nodes):6d} {s:8.2f}  {rc!s:4}  {last}")
+            if depth in a.generated_depths:
+                gen = Path(tmp) / f"gen-{depth}"
+                for fmt in ("py", "c"):
+                    subprocess.run([sys.executable, "-m", "treegen.cli", "export", str(path), "--format", fmt,
+                                    "--out", str(gen / fmt)], check=True, cwd=ROOT, capture_output=True,
+                                   env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+                s, rc, last = timed(verify_cmd(path, a.spec, gen), a.timeout)
+                print(f"{'depth ' + str(depth) + ', default spec, --generated':44} {len(t.nodes):6d} {s:8.2f}  "
+                      f"{rc!s:4}  {last}")
+
+
+# --- mutants -------------------------------------------------------------------------------------------
+def _with_nodes(t: tree_mod.Tree, nodes) -> tree_mod.Tree:
+    return tree_mod.Tree(t.inputs, t.features, tuple(nodes), t.action_name, t.action_low, t.action_high,
+                         dict(t.provenance))
+
+
+def _leaf_at(t, state) -> int:
+    return int(t.apply([state])[0])
+
+
+def mutants(t: tree_mod.Tree) -> dict[str, tree_mod.Tree]:
+    """Nine behaviour-changing mutants; each changes the action on a set of states the closed loop visits."""
+    out = {}
+    feats = list(t.features)
+    k = next(i for i, f in enumerate(feats) if f.name == "pole_urgency")
+    for kd in (0.3, 0.1):
+        f = feats[k]
+        fs = list(feats)
+        fs[k] = replace(f, terms=tuple((i, kd if c == 0.2 else c) for i, c in f.terms))
+        out[f"Kd 0.2 -> {kd}"] = tree_mod.Tree(t.inputs, tuple(fs), t.nodes, t.action_name, t.action_low,
+                                               t.action_high, dict(t.provenance))
+    rest = _leaf_at(t, [0.0, 0.0, 0.0, 0.0])
+    nodes = list(t.nodes)
+    nodes[rest] = replace(nodes[rest], value=-nodes[rest].value)
+    out["rest leaf negated"] = _with_nodes(t, nodes)
+    nodes = list(t.nodes)
+    nodes[rest] = replace(nodes[rest], value=max(t.action_low, min(t.action_high, 3 * nodes[rest].value)))
+    out["rest leaf x3"] = _with_nodes(t, nodes)
+    nodes = [replace(nd, value=0.5 * nd.value) if nd.is_leaf else nd for nd in t.nodes]
+    out["every leaf halved"] = _with_nodes(t, nodes)
+    nodes = [replace(nd, value=-nd.value) if nd.is_leaf else nd for nd in t.nodes]
+    out["every leaf negated"] = _with_nodes(t, nodes)
+    nodes = list(t.nodes)
+    root = nodes[0]
+    nodes[0] = replace(root, left=root.right, right=root.left)
+    out["root children swapped"] = _with_nodes(t, nodes)
+    nodes = list(t.nodes)
+    nodes[0] = replace(nodes[0], threshold=nodes[0].threshold - 0.2)
+    out["root threshold -0.2"] = _with_nodes(t, nodes)
+    near = [_leaf_at(t, [0.0, th, 0.0, 0.0]) for th in np.linspace(-0.02, 0.02, 9)]
+    nodes = list(t.nodes)
+    for leaf in set(near):
+        nodes[leaf] = replace(nodes[leaf], value=0.0)
+    out["upright leaves zeroed"] = _with_nodes(t, nodes)
+    return out
+
+
+def mutant_table(a) -> None:
+    t = tree_mod.load(a.tree)
+    caught = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        items = mutants(t)
+        for name, m in items.items():
+            path = Path(tmp) / "mutant.json"
+            tree_mod.save(m, path)
+            report = Path(tmp) / "report.json"
+            cmd = verify_cmd(path, a.spec, None) + ["--report", str(report)]
+            s, rc, _ = timed(cmd, a.timeout)
+            failed = json.loads(report.read_text())["summary"]["failed"] if report.exists() else ["(no report)"]
+            caught += bool(failed)
+            print(f"{name:28} {'caught' if failed else 'MISSED':7} {s:6.1f} s  {', '.join(failed)}")
+    print(f"{a.spec.name}: {caught} of {len(items)} mutants caught")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--tree", type=Path, default=ROOT / "generated" / "tree.json")
-    p.add_argument("--spec", type=Path, default=ROOT / "verify" / "default.toml")
-    p.add_argument("--limit", type=int, default=2, help="sign properties to time (the direct encoding is slow)")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("scale")
+    s.add_argument("--depths", type=int, nargs="*", default=[10, 12, 14])
+    s.add_argument("--generated-depths", type=int, nargs="*", default=[10])
+    s.add_argument("--ci", action="store_true", help="also time the CI command on generated/")
+    s.add_argument("--spec", type=Path, default=ROOT / "verify" / "default.toml")
+    s.add_argument("--timeout", type=float, default=600)
+    m = sub.add_parser("mutants")
+    m.add_argument("--tree", type=Path, default=ROOT / "generated" / "tree.json")
+    m.add_argument("--spec", type=Path, default=ROOT / "verify" / "default.toml")
+    m.add_argument("--timeout", type=float, default=300)
     a = p.parse_args()
-    tree = tree_mod.load(a.tree)
-    props = [q for q in spec_mod.load_spec(a.spec).properties if q.kind == "sign"][: a.limit]
-    print(f"{'property':36} {'treegen s':>10} {'rlimit':>9} {'direct s':>10} {'rlimit':>11} {'ratio':>7}  verdicts")
-    for prop in props:
-        spec_mod.bind(prop, tree)
-        t0 = time.perf_counter()
-        out = decide(problem_for(prop, tree), z3.Context())
-        ours = time.perf_counter() - t0
-        ours_rl = sum(q["rlimit"] for q in out.queries)
-        result, theirs, theirs_rl = direct(prop, tree)
-        verdict = {"unsat": "proved", "sat": "refuted"}.get(result, result)
-        print(f"{prop.name:36} {ours:10.3f} {ours_rl:9d} {theirs:10.3f} {theirs_rl:11d} {theirs / ours:7.1f}  "
-              f"{out.verdict}/{verdict}")
+    scale(a) if a.cmd == "scale" else mutant_table(a)
 
 
 if __name__ == "__main__":

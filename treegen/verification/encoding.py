@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import math
 import struct
+import time
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -211,13 +212,49 @@ class Domain:
         return nan, pinf, ninf
 
     # --- splits -------------------------------------------------------------------------------
+    def value_range(self, feature: Feature) -> tuple[Fraction, Fraction] | None:
+        """Bounds on the float64 value of a feature over the box (exact range widened by the rounding bound), or
+        None when the value may be NaN or +-inf (a box with nonfinite inputs, or an overflow in reach)."""
+        key = (feature.bias, feature.terms)
+        cache = self.__dict__.setdefault("_ranges", {})
+        if key not in cache:
+            bound = feature_error_bound(feature.bias, [c for _, c in feature.terms])
+            top = (1 + bound.alpha) * self.max_magnitude(feature) + bound.beta
+            if self.box.nonfinite or top >= DBL_MAX:
+                cache[key] = None
+            else:
+                lo = hi = rational(feature.bias)
+                for i, c in feature.terms:
+                    a, b = rational(c) * rational(self.lo[i]), rational(c) * rational(self.hi[i])
+                    lo, hi = lo + min(a, b), hi + max(a, b)
+                err = bound.alpha * self.max_magnitude(feature) + bound.beta
+                cache[key] = (lo - err, hi + err)
+        return cache[key]
+
+    def decided(self, feature: Feature, bound: float):
+        """True when every float64 value of the feature over the box is <= bound, False when none is, else None."""
+        r = self.value_range(feature) if self.mode != "naive" else None
+        if r is None:
+            return None
+        y = rational(bound)
+        return True if r[1] <= y else False if r[0] > y else None
+
     def split(self, feature: Feature, threshold: float, missing_left: bool):
         """(goes-left, goes-right) conditions for one split in this domain's mode."""
+        naive = self.mode == "naive"  # no cast at all: only to show what goes wrong
+        return self.split_at(feature, threshold if naive else float32_le_bound(threshold), missing_left)
+
+    def split_at(self, feature: Feature, y: float, missing_left: bool):
+        """(goes-left, goes-right) for the float64 test: left iff v <= y, or v is NaN and missing_left.
+
+        A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish from the query."""
+        settled = self.decided(feature, y)
+        if settled is not None:
+            return settled, not settled
         f = self.feature(feature)
         ctx = self.ctx
         if self.mode == "naive":
-            return f.value <= q(threshold, ctx), f.value > q(threshold, ctx)
-        y = float32_le_bound(threshold)
+            return f.value <= q(y, ctx), f.value > q(y, ctx)
         if self.mode == "relaxed":
             left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, f.value <= q(y, ctx)))
             return left, neg(left)
@@ -430,44 +467,62 @@ class LiteralFPDomain(FPDomain):
 
 def bit_blasting_solver(ctx: z3.Context) -> z3.Solver:
     """A solver for pure floating-point queries: FP to bit-vectors to SAT (faster here than the default QF_FP)."""
-    t = [z3.Tactic(name, ctx) for name in ("simplify", "fpa2bv", "simplify", "bit-blast", "sat")]
+    names = ("simplify", "fpa2bv", "simplify", "propagate-values", "solve-eqs", "bit-blast", "sat")
+    t = [z3.Tactic(name, ctx) for name in names]
     return z3.Then(*t, ctx=ctx).solver()
 
 
 def prove_split_rewrites(tree: Tree) -> dict:
-    """The rewrite proof for this tree's thresholds (once per process for the same set of thresholds)."""
-    pairs = tuple((t, float32_le_bound(t)) for t in sorted({nd.threshold for nd in tree.nodes if not nd.is_leaf}))
-    if pairs not in _REWRITE_PROOFS:
-        _REWRITE_PROOFS[pairs] = _prove_split_rewrites(pairs)
-    return copy.deepcopy(_REWRITE_PROOFS[pairs])
+    """The rewrite proof for this tree's distinct thresholds: float32(v) <= t  <=>  v <= float32_le_bound(t)."""
+    return split_rewrite_proof(sorted({nd.threshold for nd in tree.nodes if not nd.is_leaf}))
 
 
-_REWRITE_PROOFS: dict[tuple, dict] = {}
+def split_rewrite_proof(thresholds) -> dict:
+    """For every non-NaN float64 v and each threshold t:  float32(v) <= t  <=>  v <= y,  y = float32_le_bound(t).
 
-
-def _prove_split_rewrites(pairs: tuple) -> dict:
-    """Z3 FP proof that for every node and every non-NaN float64 v:  float32(v) <= t  <=>  v <= float32_le_bound(t).
-
-    One query for all thresholds at once (one symbolic v, one rounding, one comparison pair per threshold); UNSAT
-    proves them all. Returns the query's record; a SAT answer names the node whose rewrite is wrong.
+    The argument (docs/VERIFICATION.md): rounding to float32 is monotone (proved once by Z3, see
+    monotone_rounding_proof), so {v : float32(v) <= t} is a down-set of the float64 order; it is exactly
+    {v <= y} iff y is in it and the next float64 above y is not. Those two facts are exact float32 conversions of
+    two constants per threshold, evaluated here (numpy's conversion is IEEE round-to-nearest-even, the operation
+    the tree module performs). The cost is one fixed query plus O(thresholds) arithmetic, whatever the tree.
+    A threshold whose facts fail is named in `wrong`.
     """
-    ctx = z3.Context()
-    f64, f32, rne = z3.Float64(ctx), z3.Float32(ctx), z3.RNE(ctx)
-    v = z3.FP("v", f64)
-    as_sklearn = z3.fpToFP(rne, z3.fpToFP(rne, v, f32, ctx), f64, ctx)  # float32(v), widened back exactly
-    mismatch = [z3.fpLEQ(as_sklearn, z3.FPVal(t, None, f64, ctx), ctx) !=
-                z3.fpLEQ(v, z3.FPVal(y, None, f64, ctx), ctx) for t, y in pairs]
-    solver = bit_blasting_solver(ctx)
-    solver.add(z3.Not(z3.fpIsNaN(v, ctx)))
-    if mismatch:
-        solver.add(z3.Or(mismatch))
-    else:
-        solver.add(z3.BoolVal(False, ctx))
-    record, model = run_query(solver, "split rewrite float32(v) <= t  <=>  v <= y, every node")
-    record["thresholds"] = len(pairs)
-    if model is not None:
-        bits = model.eval(z3.fpToIEEEBV(v, ctx), model_completion=True).as_long()
-        bad_v = struct.unpack("<d", struct.pack("<Q", bits))[0]
-        wrong = [t for t, y in pairs if (float(np.float32(bad_v)) <= t) != (bad_v <= y)]
-        record["wrong"] = {"v": bad_v.hex(), "thresholds": [t.hex() for t in wrong]}
+    t0 = time.perf_counter()
+    ts = np.array([float(t) for t in thresholds], dtype=np.float64)
+    ys = np.array([float32_le_bound(t) for t in ts], dtype=np.float64)
+    with np.errstate(over="ignore"):
+        y_in = ys.astype(np.float32).astype(np.float64) <= ts
+        above = np.nextafter(ys, np.inf)
+        above_in = above.astype(np.float32).astype(np.float64) <= ts
+    bad = ~y_in | above_in | ~np.isfinite(ts)
+    mono = monotone_rounding_proof()
+    record = {k: v for k, v in mono.items()}
+    record["role"] = "split rewrite float32(v) <= t  <=>  v <= y, every threshold"
+    record["method"] = ("float32 rounding is monotone (the Z3 query of this record), and per threshold float32(y) "
+                        "<= t and float32(next float64 above y) > t (exact evaluation)")
+    record["thresholds"] = int(len(ts))
+    record["result"] = "unsat" if mono["result"] == "unsat" and not bad.any() else (
+        "sat" if bad.any() else mono["result"])
+    record["seconds"] = round(time.perf_counter() - t0, 6)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        v = float(above[k]) if above_in[k] else float(ys[k])
+        record["wrong"] = {"v": v.hex(), "thresholds": [float(t).hex() for t in ts[bad]]}
     return record
+
+
+_MONOTONE: dict = {}
+
+
+def monotone_rounding_proof() -> dict:
+    """Z3 FP proof (once per process): for non-NaN float64 v <= w, float32(v) <= float32(w) (round to nearest even)."""
+    if not _MONOTONE:
+        ctx = z3.Context()
+        f64, f32, rne = z3.Float64(ctx), z3.Float32(ctx), z3.RNE(ctx)
+        v, w = z3.FP("v", f64), z3.FP("w", f64)
+        solver = bit_blasting_solver(ctx)
+        solver.add(z3.Not(z3.fpIsNaN(v, ctx)), z3.Not(z3.fpIsNaN(w, ctx)), z3.fpLEQ(v, w, ctx),
+                   z3.Not(z3.fpLEQ(z3.fpToFP(rne, v, f32, ctx), z3.fpToFP(rne, w, f32, ctx), ctx)))
+        record, _ = run_query(solver, "float32 rounding is monotone on non-NaN float64")
+        _MONOTONE.update(record)
+    return copy.deepcopy(_MONOTONE)
