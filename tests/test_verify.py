@@ -281,6 +281,26 @@ def _random_tree(rng: random.Random) -> tree_mod.Tree:
     return tree_mod.from_dict(doc)
 
 
+def literal_path(dom: encoding.FPDomain, tree, leaf: int) -> list:
+    """The reference encoding (slow): every split on the way to leaf as written, NaN to missing, else
+    float32(v) <= threshold with a literal IEEE cast; no rewrite."""
+    parent = {}
+    for nd in tree.nodes:
+        if not nd.is_leaf:
+            parent[nd.left], parent[nd.right] = (nd.id, True), (nd.id, False)
+    conds, k = [], leaf
+    while k in parent:
+        p, is_left = parent[k]
+        nd = tree.nodes[p]
+        v = dom.feature(tree.features[nd.feature])
+        as32 = z3.fpToFP(dom.rne, z3.fpToFP(dom.rne, v, z3.Float32(dom.ctx), dom.ctx), dom.sort, dom.ctx)
+        left = z3.If(z3.fpIsNaN(v, dom.ctx), z3.BoolVal(nd.missing_left, dom.ctx),
+                     z3.fpLEQ(as32, dom.val(nd.threshold), dom.ctx))
+        conds.append(left if is_left else z3.Not(left))
+        k = p
+    return conds[::-1]
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_verdicts_agree_with_the_reference_ieee_encoding(seed):
     rng = random.Random(seed)
@@ -292,8 +312,8 @@ def test_verdicts_agree_with_the_reference_ieee_encoding(seed):
     problem = LeafProblem(tree, box, lambda v: not v >= 0.0)
     ours = decide(problem, z3.Context())
     ctx = z3.Context()
-    ref = encoding.LiteralFPDomain(ctx, tree.inputs, box)
-    bad = [z3.And(ref.path(tree, k)) for k in problem.bad_leaves]
+    ref = encoding.FPDomain(ctx, tree.inputs, box)
+    bad = [z3.And(literal_path(ref, tree, k)) for k in problem.bad_leaves]
     s = encoding.bit_blasting_solver(ctx)
     s.add(*ref.constraints, z3.Or(bad) if bad else z3.BoolVal(False, ctx))
     expected = {"unsat": "proved", "sat": "refuted"}[str(s.check())]

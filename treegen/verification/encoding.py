@@ -24,6 +24,7 @@ import numpy as np
 import z3
 
 from treegen.tree import Feature, Tree, float32_le_bound
+from treegen.verification.program import Program, lower_tree
 from treegen.verification.query import run_query
 from treegen.verification.rounding import (DBL_MAX, UNIT_ROUNDOFF, ErrorBound, feature_error_bound, next_up,
                                            rational, to_float64)
@@ -231,12 +232,15 @@ class Domain:
                 cache[key] = (lo - err, hi + err)
         return cache[key]
 
-    def decided(self, feature: Feature, bound: float):
-        """True when every float64 value of the feature over the box is <= bound, False when none is, else None."""
+    def decided(self, feature: Feature, bound: float, strict: bool = False):
+        """True when every float64 value of the feature over the box is <= bound (< when strict), False when none
+        is, else None."""
         r = self.value_range(feature) if self.mode != "naive" else None
         if r is None:
             return None
         y = rational(bound)
+        if strict:
+            return True if r[1] < y else False if r[0] >= y else None
         return True if r[1] <= y else False if r[0] > y else None
 
     def split(self, feature: Feature, threshold: float, missing_left: bool):
@@ -244,11 +248,10 @@ class Domain:
         naive = self.mode == "naive"  # no cast at all: only to show what goes wrong
         return self.split_at(feature, threshold if naive else float32_le_bound(threshold), missing_left)
 
-    def split_at(self, feature: Feature, y: float, missing_left: bool):
-        """(goes-left, goes-right) for the float64 test: left iff v <= y, or v is NaN and missing_left.
-
-        A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish from the query."""
-        settled = self.decided(feature, y)
+    def split_at(self, feature: Feature, y: float, missing_left: bool, strict: bool = False):
+        """(goes-left, goes-right) for the float64 test: left iff v <= y (v < y when strict), or v is NaN and
+        missing_left. A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish."""
+        settled = self.decided(feature, y, strict)
         if settled is not None:
             return settled, not settled
         f = self.feature(feature)
@@ -256,12 +259,15 @@ class Domain:
         if self.mode == "naive":
             return f.value <= q(y, ctx), f.value > q(y, ctx)
         if self.mode == "relaxed":
-            left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, f.value <= q(y, ctx)))
+            test = f.value < q(y, ctx) if strict else f.value <= q(y, ctx)
+            left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, test))
             return left, neg(left)
         # tight: both sides shrunk so that every nearby float64 input lands on the same side
+        low_side = y if strict else next_up(y)  # the smallest float64 that goes right
+        high_side = math.nextafter(y, -math.inf) if strict else y  # the largest that goes left
         margin = None if f.error is None else 2 * f.error + q(2 * UNIT_ROUNDOFF, ctx) * f.magnitude + q(_TIGHT_FLOOR, ctx)
-        lhs_left = f.linear <= q(y, ctx) if margin is None else f.linear + margin <= q(y, ctx)
-        lhs_right = f.linear >= q(next_up(y), ctx) if margin is None else f.linear - margin >= q(next_up(y), ctx)
+        lhs_left = f.linear <= q(high_side, ctx) if margin is None else f.linear + margin <= q(high_side, ctx)
+        lhs_right = f.linear >= q(low_side, ctx) if margin is None else f.linear - margin >= q(low_side, ctx)
         left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, lhs_left))
         right = disj(conj(f.nan, not missing_left), f.pinf, conj(f.finite, lhs_right))
         return left, right
@@ -324,68 +330,78 @@ def _ident(name: str) -> str:
 
 
 class TreeTerms:
-    """A tree's splits, leaf paths and output as terms over a Domain; a split's terms are built when first needed."""
+    """A program's (or a lowered tree's) tests, leaf paths and output as terms over a Domain, built when needed."""
 
-    def __init__(self, tree: Tree, domain: Domain):
-        self.tree, self.domain = tree, domain
+    def __init__(self, tree, domain: Domain):
+        self.program = tree if isinstance(tree, Program) else _lowered(tree)
+        self.domain = domain
         self._splits: dict[int, tuple] = {}
-        self.node_paths: dict[int, list[int]] = {}  # leaf id -> node ids from the root
-        self._side: dict[int, tuple[int, bool]] = {}  # child -> (parent, is the left child)
-        for nd in tree.nodes:
-            if not nd.is_leaf:
-                self._side[nd.left], self._side[nd.right] = (nd.id, True), (nd.id, False)
-        for nd in tree.leaves:
-            ids, k = [nd.id], nd.id
-            while k in self._side:
-                k = self._side[k][0]
-                ids.append(k)
-            self.node_paths[nd.id] = ids[::-1]
         self._out = None
 
     def split(self, k: int) -> tuple:
-        """(goes-left, goes-right) at internal node k."""
+        """(goes-left, goes-right) at test node k."""
         if k not in self._splits:
-            nd = self.tree.nodes[k]
-            self._splits[k] = self.domain.split(self.tree.features[nd.feature], nd.threshold, nd.missing_left)
+            nd = self.program.nodes[k]
+            f = self.program.features[nd.feature]
+            if self.domain.mode == "naive" and nd.threshold is not None:  # the unsound demo: no cast at all
+                self._splits[k] = self.domain.split_at(f, nd.threshold, nd.missing_left)
+            else:
+                self._splits[k] = self.domain.split_at(f, nd.bound, nd.missing_left, nd.strict)
         return self._splits[k]
 
     def conditions(self, leaf: int) -> list:
-        """The split conditions from the root to leaf."""
-        ids = self.node_paths[leaf]
-        return [self.split(p)[0 if self._side[c][1] else 1] for p, c in zip(ids, ids[1:])]
+        """The test conditions from the root to leaf (stopping at the first one the box decides false)."""
+        out = []
+        for p, is_left in self.program.steps(leaf):
+            c = self.split(p)[0 if is_left else 1]
+            out.append(c)
+            if c is False:
+                break
+        return out
 
     def path(self, leaf: int):
         return conj(*self.conditions(leaf))
 
-    def output(self) -> z3.ArithRef:
-        """The action as one nested if-then-else (relaxed mode: left and right are complements)."""
-        if self._out is None:
-            memo = {}
-            order = []
-            stack = [0]
-            while stack:  # post-order without recursion (trees may be 64 deep)
-                k = stack.pop()
-                order.append(k)
-                nd = self.tree.nodes[k]
-                if not nd.is_leaf:
-                    stack += [nd.left, nd.right]
-            ctx = self.domain.ctx
-            for k in reversed(order):
-                nd = self.tree.nodes[k]
-                if nd.is_leaf:
-                    memo[k] = q(nd.value, ctx)
-                else:
-                    c = self.split(k)[0]
-                    memo[k] = memo[nd.left] if c is True else memo[nd.right] if c is False else z3.If(
-                        c, memo[nd.left], memo[nd.right])
+    def leaf_value(self, leaf: int):
+        """The leaf's output: an exact constant, or its feature's term (FeatureTerm) for a feature-valued leaf."""
+        nd = self.program.nodes[leaf]
+        if nd.output < 0:
+            return q(nd.value, self.domain.ctx)
+        return self.domain.feature(self.program.features[nd.output]).value
+
+    def output(self, value=None) -> z3.ExprRef:
+        """The output (or value(leaf id) per leaf) as one nested if-then-else over the tests the box leaves open."""
+        if value is None and self._out is not None:
+            return self._out
+        value = value or self.leaf_value
+        nodes = self.program.nodes
+        memo = {}
+        order, stack = [], [0]
+        while stack:  # the reachable nodes, children after parents, without recursion (programs may be deep)
+            k = stack.pop()
+            order.append(k)
+            nd = nodes[k]
+            if not nd.is_leaf:
+                c = self.split(k)[0]
+                stack += [nd.left] if c is True else [nd.right] if c is False else [nd.left, nd.right]
+        for k in reversed(order):
+            nd = nodes[k]
+            if nd.is_leaf:
+                memo[k] = value(k)
+            else:
+                c = self.split(k)[0]
+                memo[k] = memo[nd.left] if c is True else memo[nd.right] if c is False else z3.If(
+                    c, memo[nd.left], memo[nd.right])
+        if value == self.leaf_value:
             self._out = memo[0]
-        return self._out
+        return memo[0]
 
     def leaf_in(self, model) -> int:
         """The leaf whose path the model satisfies (relaxed mode)."""
         k = 0
-        while not self.tree.nodes[k].is_leaf:
-            nd = self.tree.nodes[k]
+        nodes = self.program.nodes
+        while not nodes[k].is_leaf:
+            nd = nodes[k]
             k = nd.left if _true_in(model, self.split(k)[0]) else nd.right
         return k
 
@@ -418,10 +434,11 @@ class FPDomain:
             self._features[key] = acc
         return self._features[key]
 
-    def split(self, feature: Feature, threshold: float, missing_left: bool):
+    def split_at(self, feature: Feature, y: float, missing_left: bool, strict: bool = False):
+        """left iff v <= y (v < y when strict), a NaN v left iff missing_left."""
         v = self.feature(feature)
-        y = float32_le_bound(threshold)  # the rewrite prove_split_rewrites establishes for every float64 v
-        left = z3.If(z3.fpIsNaN(v, self.ctx), z3.BoolVal(missing_left, self.ctx), z3.fpLEQ(v, self.val(y), self.ctx))
+        test = (z3.fpLT if strict else z3.fpLEQ)(v, self.val(y), self.ctx)
+        left = z3.If(z3.fpIsNaN(v, self.ctx), z3.BoolVal(missing_left, self.ctx), test)
         return left, z3.Not(left)
 
     def compare(self, feature: Feature, op: str, c: float):
@@ -431,20 +448,20 @@ class FPDomain:
     def real(self, i: int):
         return z3.fpToReal(self.x[i], self.ctx)
 
-    def path(self, tree: Tree, leaf: int) -> list:
-        """Conditions for reaching leaf, from the root."""
-        parent = {}
-        for nd in tree.nodes:
-            if not nd.is_leaf:
-                parent[nd.left], parent[nd.right] = (nd.id, True), (nd.id, False)
-        conds, k = [], leaf
-        while k in parent:
-            p, is_left = parent[k]
-            nd = tree.nodes[p]
-            lc, rc = self.split(tree.features[nd.feature], nd.threshold, nd.missing_left)
+    def path(self, tree, leaf: int) -> list:
+        """Conditions for reaching leaf of a program (a tree is lowered first), from the root."""
+        program = tree if isinstance(tree, Program) else _lowered(tree)
+        conds = []
+        for p, is_left in program.steps(leaf):
+            nd = program.nodes[p]
+            lc, rc = self.split_at(program.features[nd.feature], nd.bound, nd.missing_left, nd.strict)
             conds.append(lc if is_left else rc)
-            k = p
-        return conds[::-1]
+        return conds
+
+    def leaf_value(self, program: Program, leaf: int):
+        """The leaf's float64 output as an FP term."""
+        nd = program.nodes[leaf]
+        return self.val(nd.value) if nd.output < 0 else self.feature(program.features[nd.output])
 
     def state_of(self, model) -> list[float]:
         out = []
@@ -454,15 +471,15 @@ class FPDomain:
         return out
 
 
-class LiteralFPDomain(FPDomain):
-    """The reference encoding (slow; for cross-checks and bench/): every split as written, float32(v) <= t."""
+_LOWERED: dict = {}
 
-    def split(self, feature: Feature, threshold: float, missing_left: bool):
-        v = self.feature(feature)
-        as32 = z3.fpToFP(self.rne, z3.fpToFP(self.rne, v, z3.Float32(self.ctx), self.ctx), self.sort, self.ctx)
-        left = z3.If(z3.fpIsNaN(v, self.ctx), z3.BoolVal(missing_left, self.ctx),
-                     z3.fpLEQ(as32, self.val(threshold), self.ctx))
-        return left, z3.Not(left)
+
+def _lowered(tree: Tree) -> Program:
+    """lower_tree, once per tree object (a case query asks for the same tree's paths many times)."""
+    key = id(tree)
+    if key not in _LOWERED or _LOWERED[key][0] is not tree:
+        _LOWERED[key] = (tree, lower_tree(tree))
+    return _LOWERED[key][1]
 
 
 def bit_blasting_solver(ctx: z3.Context) -> z3.Solver:

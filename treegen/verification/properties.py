@@ -11,7 +11,9 @@ import z3
 
 from treegen.tree import Feature, Tree, feature_values
 from treegen.verification import spec as spec_mod
-from treegen.verification.encoding import Domain, FPDomain, TreeTerms, as_z3, conj, disj, numeral, q
+from treegen.verification.encoding import (Domain, FPDomain, TreeTerms, _lowered, as_z3, conj, disj, neg, numeral,
+                                           q)
+from treegen.verification.program import Program
 from treegen.verification.rounding import UNDERFLOW_ERROR, UNIT_ROUNDOFF, hex_float
 from treegen.verification.query import rlimit_count
 from treegen.verification.solve import Problem, decide
@@ -23,8 +25,12 @@ def _terms(dom, tree: Tree) -> TreeTerms:
     """One TreeTerms per (domain, tree), so the relaxed query and its blocking clauses share terms."""
     cache = dom.__dict__.setdefault("_tree_terms", {})
     if id(tree) not in cache:
-        cache[id(tree)] = TreeTerms(tree, dom)
-    return cache[id(tree)]
+        cache[id(tree)] = (tree, TreeTerms(tree, dom))  # the object is kept so its id stays its own
+    return cache[id(tree)][1]
+
+
+def lower_program(tree) -> Program:
+    return tree if isinstance(tree, Program) else _lowered(tree)
 
 
 def feature_value(feature: Feature, state) -> float:
@@ -32,14 +38,25 @@ def feature_value(feature: Feature, state) -> float:
     return float(feature_values([feature], np.asarray([state], dtype=np.float64))[0, 0])
 
 
-class LeafProblem(Problem):
-    """Some state in the box reaches a bad leaf (a value the claim rejects), optionally where feature op c holds."""
+def _program(dom, tree):
+    return _terms(dom, tree).program
 
-    def __init__(self, tree: Tree, box, bad_value, condition=None):
+
+class LeafProblem(Problem):
+    """Some state in the box reaches a bad leaf (an output the claim rejects), optionally where feature op c holds.
+
+    bad_value judges a constant leaf; a feature-valued leaf (an affine law inside its clip) is judged in the query
+    by the claim (op, c), which bad_value must then be the negation of."""
+
+    def __init__(self, tree: Tree, box, bad_value, condition=None, claim=None):
         self.tree, self.inputs, self.box = tree, tree.inputs, box
         self.bad_value = bad_value
+        self.claim = claim  # (op, c): the output must satisfy  output op c
         self.condition = condition  # (Feature, op, c) or None
-        self.bad_leaves = [nd.id for nd in tree.leaves if bad_value(nd.value)]
+        program = lower_program(tree)
+        self.bad_leaves = [nd.id for nd in program.leaves if (nd.output >= 0 or bad_value(nd.value))]
+        if claim is None and any(program.nodes[k].output >= 0 for k in self.bad_leaves):
+            raise ValueError("a tree with affine leaves needs the claim (op, c)")
 
     def _cond(self, dom):
         if self.condition is None:
@@ -47,9 +64,19 @@ class LeafProblem(Problem):
         f, op, c = self.condition
         return dom.compare(f, op, c)
 
+    def _bad_at(self, dom, leaf):
+        """The leaf's output violates the claim: decided for a constant leaf, a condition on its law's value else."""
+        program = _lowered(self.tree)
+        nd = program.nodes[leaf]
+        if nd.output < 0:
+            return True
+        op, c = self.claim
+        holds = dom.compare(program.features[nd.output], op, c)
+        return z3.Not(holds) if isinstance(dom, FPDomain) else neg(holds)
+
     def relaxed(self, dom):
         tt = _terms(dom, self.tree)
-        return conj(self._cond(dom), disj(*[tt.path(k) for k in self.bad_leaves]))
+        return conj(self._cond(dom), disj(*[conj(tt.path(k), self._bad_at(dom, k)) for k in self.bad_leaves]))
 
     def case_of(self, dom, model):
         return ("leaf", _terms(dom, self.tree).leaf_in(model))
@@ -57,8 +84,9 @@ class LeafProblem(Problem):
     def case(self, dom, key):
         leaf = key[1]
         if isinstance(dom, FPDomain):
-            return z3.And(dom.path(self.tree, leaf) + [as_z3(self._cond(dom), dom.ctx)])
-        return conj(self._cond(dom), _terms(dom, self.tree).path(leaf))
+            return z3.And(dom.path(self.tree, leaf) + [as_z3(self._cond(dom), dom.ctx),
+                                                        as_z3(self._bad_at(dom, leaf), dom.ctx)])
+        return conj(self._cond(dom), _terms(dom, self.tree).path(leaf), self._bad_at(dom, leaf))
 
     def violated_output(self, state, output) -> bool:
         if self.condition is not None:
@@ -74,8 +102,19 @@ class BoundsProblem(LeafProblem):
     (the loader already keeps leaf values in the action bounds, so the query shows the tree, not that filter)."""
 
     def __init__(self, tree: Tree, box, low: float, high: float):
-        super().__init__(tree, box, lambda v: not low <= v <= high)
         self.low, self.high = low, high
+        super().__init__(tree, box, lambda v: not low <= v <= high, claim=(">=", low))
+        self.bad_leaves = [nd.id for nd in lower_program(tree).leaves if nd.output >= 0 or self.bad_value(nd.value)]
+
+    def _bad_at(self, dom, leaf):
+        program = _lowered(self.tree)
+        nd = program.nodes[leaf]
+        if nd.output < 0:
+            return True
+        f = program.features[nd.output]
+        if isinstance(dom, FPDomain):
+            return z3.Not(z3.And(dom.compare(f, ">=", self.low), dom.compare(f, "<=", self.high)))
+        return neg(conj(dom.compare(f, ">=", self.low), dom.compare(f, "<=", self.high)))
 
     def relaxed(self, dom):
         out = _terms(dom, self.tree).output()
@@ -83,10 +122,14 @@ class BoundsProblem(LeafProblem):
 
 
 class PairProblem(Problem):
-    """Some state where two trees' actions differ by more than the tolerance."""
+    """Some state where two functions' outputs differ by more than the tolerance (trees, or programs read from
+    emitted code: the function `other` is a Program with a `reference` evaluator for replays)."""
 
-    def __init__(self, tree: Tree, other: Tree, box, tolerance: float):
+    def __init__(self, tree: Tree, other, box, tolerance: float):
         self.tree, self.other, self.inputs, self.box, self.tol = tree, other, tree.inputs, box, tolerance
+
+    def _out(self, dom, which, leaf=None):
+        return _terms(dom, which).output() if leaf is None else _terms(dom, which).leaf_value(leaf)
 
     def relaxed(self, dom):
         d = _terms(dom, self.tree).output() - _terms(dom, self.other).output()
@@ -99,12 +142,42 @@ class PairProblem(Problem):
     def case(self, dom, key):
         _, a, b = key
         if isinstance(dom, FPDomain):
-            return z3.And(dom.path(self.tree, a) + dom.path(self.other, b))
-        return conj(_terms(dom, self.tree).path(a), _terms(dom, self.other).path(b))
+            pa, pb = _lowered_any(self.tree), _lowered_any(self.other)
+            va, vb = dom.leaf_value(pa, a), dom.leaf_value(pb, b)
+            differ = z3.Or(z3.fpIsNaN(va, dom.ctx), z3.fpIsNaN(vb, dom.ctx), z3.fpIsInf(va, dom.ctx),
+                           z3.fpIsInf(vb, dom.ctx), _far_fp(dom, va, vb, self.tol))
+            return z3.And(dom.path(pa, a) + dom.path(pb, b) + [differ])
+        ta, tb = _terms(dom, self.tree), _terms(dom, self.other)
+        d = ta.leaf_value(a) - tb.leaf_value(b)
+        tol = q(self.tol, dom.ctx)
+        return conj(ta.path(a), tb.path(b), z3.Or(d > tol, d < -tol))
+
+    mixes_reals = True
 
     def violated_output(self, state, output) -> bool:
-        theirs = float(self.other.predict([state])[0])
-        return abs(Fraction(output) - Fraction(theirs)) > Fraction(self.tol) if math.isfinite(output) else True
+        theirs = other_output(self.other, state)
+        if not (math.isfinite(output) and math.isfinite(theirs)):
+            return not (output == theirs or (output != output and theirs != theirs))
+        return abs(Fraction(output) - Fraction(theirs)) > Fraction(self.tol)
+
+
+def _far_fp(dom, va, vb, tol):
+    """Two finite FP values more than tol apart (exactly, over the reals)."""
+    d = z3.fpToReal(va, dom.ctx) - z3.fpToReal(vb, dom.ctx)
+    t = q(tol, dom.ctx)
+    return z3.And(z3.Not(z3.fpIsNaN(va, dom.ctx)), z3.Not(z3.fpIsInf(va, dom.ctx)), z3.Not(z3.fpIsNaN(vb, dom.ctx)),
+                  z3.Not(z3.fpIsInf(vb, dom.ctx)), z3.Or(d > t, d < -t))
+
+
+def other_output(other, state) -> float:
+    """The output of a tree, or of a program read from code (its exact float64 evaluation), at one state."""
+    if isinstance(other, Tree):
+        return float(other.predict([state])[0])
+    return float(other.evaluate([state])[0][0])
+
+
+def _lowered_any(x):
+    return x if isinstance(x, Program) else _lowered(x)
 
 
 class LawProblem(Problem):
@@ -143,16 +216,25 @@ class LawProblem(Problem):
 
     def case(self, dom, key):
         leaf = key[1]
-        value = q(self.tree.nodes[leaf].value, dom.ctx)
         if isinstance(dom, FPDomain):
+            value = z3.fpToReal(dom.leaf_value(_lowered(self.tree), leaf), dom.ctx)
             law = self.law_term(dom.ctx, [dom.real(i) for i in range(len(self.inputs))])
             return z3.And(dom.path(self.tree, leaf) + [self._far(dom.ctx, value, law)])
+        tt = _terms(dom, self.tree)
+        value = tt.leaf_value(leaf)
         margin = None
         if dom.mode == "tight" and self.coefs:  # rounding the model's inputs to float64 moves the law by at most this
             margin = q(2 * UNIT_ROUNDOFF, dom.ctx) * z3.Sum([q(abs(c), dom.ctx) * dom.abs_x(i) for i, c in self.coefs]) \
                 + q(len(self.coefs) * UNDERFLOW_ERROR * 2, dom.ctx)
+        nd = tt.program.nodes[leaf]
+        if dom.mode == "tight" and nd.output >= 0:  # a law leaf: its value's rounding too
+            f = dom.feature(tt.program.features[nd.output])
+            value = f.linear
+            if f.error is not None:
+                extra = 2 * f.error + q(2 * UNIT_ROUNDOFF, dom.ctx) * f.magnitude
+                margin = extra if margin is None else margin + extra
         far = self._far(dom.ctx, value, self.law_term(dom.ctx, dom.x), margin)
-        return conj(_terms(dom, self.tree).path(leaf), far)
+        return conj(tt.path(leaf), far)
 
     def violated_output(self, state, output) -> bool:
         if not all(math.isfinite(s) for s in state):
@@ -170,7 +252,7 @@ def problem_for(prop: spec_mod.Property, tree: Tree, condition=None) -> Problem:
         return BoundsProblem(tree, prop.box, low, high)
     if prop.kind in ("sign", "threshold"):
         claim = prop.claim
-        return LeafProblem(tree, prop.box, lambda v: not claim.holds(v), condition)
+        return LeafProblem(tree, prop.box, lambda v: not claim.holds(v), condition, claim=(claim.op, claim.value))
     if prop.other is not None:
         from treegen import tree as tree_mod
 
