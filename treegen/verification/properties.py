@@ -154,6 +154,24 @@ class PairProblem(Problem):
 
     mixes_reals = True
 
+    def violated_many(self, states):
+        ours = self.tree.predict(states)
+        theirs = self.other.predict(states) if isinstance(self.other, Tree) else self.other.evaluate(states)[0]
+        with np.errstate(invalid="ignore"):
+            same_class = (np.isnan(ours) & np.isnan(theirs)) | (ours == theirs)
+            far = np.abs(ours - theirs) > self.tol
+        finite = np.isfinite(ours) & np.isfinite(theirs)
+        exact = np.array([self.violated_output(list(map(float, s)), float(o)) for s, o in
+                          zip(states[finite & far], ours[finite & far])], dtype=bool)
+        out = ~finite & ~same_class
+        idx = np.flatnonzero(finite & far)
+        out[idx] = exact
+        # near the tolerance the float difference may round: those rows are judged exactly
+        edge = np.flatnonzero(finite & ~far & (np.abs(ours - theirs) >= self.tol * (1 - 1e-12)) & (self.tol > 0))
+        for k in edge:
+            out[k] = self.violated_output(list(map(float, states[k])), float(ours[k]))
+        return out
+
     def violated_output(self, state, output) -> bool:
         theirs = other_output(self.other, state)
         if not (math.isfinite(output) and math.isfinite(theirs)):

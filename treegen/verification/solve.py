@@ -5,10 +5,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import z3
 
 from treegen.verification.encoding import Domain, FPDomain, as_z3, bit_blasting_solver
-from treegen.verification.query import run_query
+from treegen.verification.query import BUDGET_REASON, run_query
 
 MAX_REFINEMENTS = 256  # blocked spurious cases before giving up as unknown
 
@@ -19,7 +20,7 @@ class EncodingBug(RuntimeError):
 
 @dataclass
 class Outcome:
-    verdict: str  # proved | refuted | unknown
+    verdict: str  # proved | refuted | unknown | unknown (budget)
     queries: list = field(default_factory=list)
     state: list | None = None
     case: tuple | None = None
@@ -48,6 +49,10 @@ class Problem:
         """Does this action at this state violate the property (for replays through exported code too)?"""
         raise NotImplementedError
 
+    def violated_many(self, states: np.ndarray) -> np.ndarray:
+        """violated() row by row (a problem may do it faster)."""
+        return np.array([self.violated([float(v) for v in row]) for row in states], dtype=bool)
+
     def violated(self, state: list[float]) -> bool:
         """Does this float64 state violate the property in the tree module (the ground truth)?"""
         return self.violated_output(state, float(self.tree.predict([state])[0]))
@@ -61,8 +66,9 @@ def _solver(ctx, dom, formula):
     return s
 
 
-def decide(problem: Problem, ctx: z3.Context) -> Outcome:
-    """Proved if the relaxed query is UNSAT; refuted with the first candidate that replays; unknown otherwise."""
+def decide(problem: Problem, ctx: z3.Context, deadline: float | None = None) -> Outcome:
+    """Proved if the relaxed query is UNSAT; refuted with the first candidate that replays; unknown otherwise
+    (unknown (budget) when the deadline, a time.perf_counter() value, passes first)."""
     dom = Domain(ctx, problem.inputs, problem.box, "relaxed")
     violation = problem.relaxed(dom)
     solver = _solver(ctx, dom, violation)
@@ -71,32 +77,34 @@ def decide(problem: Problem, ctx: z3.Context) -> Outcome:
     blocked = 0
     while True:
         record, model = run_query(solver, "violation (relaxed)" if not blocked else
-                                  f"violation (relaxed, {blocked} spurious cases blocked)")
+                                  f"violation (relaxed, {blocked} spurious cases blocked)", deadline)
         out.queries.append(record)
         if record["result"] == "unsat":
             out.verdict = "proved"
             return out
         if record["result"] != "sat":
-            out.note = f"Z3 answered unknown: {record.get('reason')}"
-            return out
+            return _unknown(out, record, "")
         key = problem.case_of(dom, model)
         state = dom.state_of(model)
         if problem.violated(state):
             return _refuted(out, state, key, "relaxed model rounded to float64")
         tight = Domain(ctx, problem.inputs, problem.box, "tight")
         formula = problem.case(tight, key)
-        rec, tmodel = run_query(_solver(ctx, tight, formula), f"witness {key} (tight)")
+        rec, tmodel = run_query(_solver(ctx, tight, formula), f"witness {key} (tight)", deadline)
         out.queries.append(rec)
         if tmodel is not None:
             state = tight.state_of(tmodel)
             if problem.violated(state):
                 return _refuted(out, state, key, "tight model rounded to float64")
+        state = _neighbourhood(problem, dom.state_of(model))
+        if state is not None:
+            return _refuted(out, state, key, "float64 neighbour of the relaxed model")
         fp = FPDomain(ctx, problem.inputs, problem.box)
         s = bit_blasting_solver(ctx) if not getattr(problem, "mixes_reals", False) else z3.Solver(ctx=ctx)
         formula = problem.case(fp, key)
         s.add(*fp.constraints)
         s.add(as_z3(formula, ctx))
-        rec, fmodel = run_query(s, f"witness {key} (exact IEEE float64)")
+        rec, fmodel = run_query(s, f"witness {key} (exact IEEE float64)", deadline)
         out.queries.append(rec)
         if rec["result"] == "sat":
             state = fp.state_of(fmodel)
@@ -105,8 +113,7 @@ def decide(problem: Problem, ctx: z3.Context) -> Outcome:
                                   f"property in Z3's IEEE arithmetic but not in treegen.tree: the encoding is wrong")
             return _refuted(out, state, key, "exact IEEE float64 model")
         if rec["result"] != "unsat":
-            out.note = f"Z3 answered unknown on case {key}: {rec.get('reason')}"
-            return out
+            return _unknown(out, rec, f" on case {key}")
         blocked += 1
         if blocked > MAX_REFINEMENTS:
             out.note = f"more than {MAX_REFINEMENTS} spurious relaxed cases"
@@ -115,6 +122,58 @@ def decide(problem: Problem, ctx: z3.Context) -> Outcome:
         solver.add(*dom.constraints[n_constraints:])  # any the blocked case's terms added
         n_constraints = len(dom.constraints)
         solver.add(z3.Not(as_z3(blocked_case, ctx)))
+
+
+ULP_STEPS = np.array([k for k in range(-8, 9)], dtype=np.int64)
+LADDER = np.array([s * 2**k for k in range(4, 52, 2) for s in (-1, 1)], dtype=np.int64)
+
+
+def _neighbourhood(problem: Problem, state) -> list | None:
+    """A float64 state a few ulps from the relaxed model's that violates the property in the tree module, or None.
+
+    Where two features or a feature and a threshold differ by a rounding, the relaxed model sits on the boundary
+    and the witness is a handful of ulps away: every pair of inputs moved by -8..8 ulps, and each input alone
+    along a ladder of 2^k ulps. A cheap search before the exact FP query; only a replayed state counts."""
+    base = np.asarray(state, dtype=np.float64)
+    if not np.isfinite(base).all():
+        return None
+    bits = base.view(np.int64)
+    n = len(base)
+    rows = [bits.copy()]
+    for i in range(n):
+        for d in LADDER:
+            r = bits.copy()
+            r[i] = _ulp_step(bits[i], d)
+            rows.append(r)
+        for j in range(i + 1, n):
+            for di in ULP_STEPS:
+                for dj in ULP_STEPS:
+                    r = bits.copy()
+                    r[i], r[j] = _ulp_step(bits[i], di), _ulp_step(bits[j], dj)
+                    rows.append(r)
+    states = np.array(rows, dtype=np.int64).view(np.float64)
+    lo = np.array([problem.box.interval(name)[0] for name in problem.inputs])
+    hi = np.array([problem.box.interval(name)[1] for name in problem.inputs])
+    states = states[np.isfinite(states).all(axis=1) & (states >= lo).all(axis=1) & (states <= hi).all(axis=1)]
+    hits = problem.violated_many(states)
+    return [float(v) for v in states[int(np.flatnonzero(hits)[0])]] if hits.any() else None
+
+
+def _ulp_step(b: np.int64, d: int) -> np.int64:
+    """The float64 d steps above (below, d < 0) the one with bits b, across zero too (ordered integer view)."""
+    key = int(b) if b >= 0 else -(int(b) & 0x7FFFFFFFFFFFFFFF)  # sign-magnitude to an ordered integer
+    key += int(d)
+    out = key if key >= 0 else (-key) | (1 << 63)
+    return np.int64(out - (1 << 64) if out >= 1 << 63 else out)
+
+
+def _unknown(out: Outcome, record: dict, where: str) -> Outcome:
+    if record.get("reason") == BUDGET_REASON:
+        out.verdict = "unknown (budget)"
+        out.note = f"the time budget ran out{where} after {len(out.queries)} queries"
+    else:
+        out.note = f"Z3 answered unknown{where}: {record.get('reason')}"
+    return out
 
 
 def _refuted(out: Outcome, state, key, how) -> Outcome:

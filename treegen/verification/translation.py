@@ -1,18 +1,19 @@
-"""Translation validation: prove with Z3 that an exported act function computes exactly the tree file's function.
+"""Translation validation: Z3 proves that an emitted act (and its path / explain function) computes exactly the
+tree file's function, on every float64 input, NaN and +-inf included.
 
 The emitted code is parsed back (Python with `ast`; C with pycparser after the system C preprocessor) and
-executed symbolically over Z3 float64 inputs, NaN, +-inf, -0 and subnormals included, giving one term for the
-value it returns. The tree file's function is encoded independently, from the file's own semantics (features in
-float64 in file order, NaN to `missing`, else left iff float32(v) <= threshold, the float32 cast an IEEE
-round-to-nearest-even conversion), so the proof also covers the exporters' float32_le_bound rewrite and their
-simplifications. Only the subset of Python and C the exporters emit is understood; anything else is an error.
+executed symbolically over Z3 float64 inputs, giving one IEEE term for what it returns. That term is then read
+into the one form the verifier knows (program.Program): each comparison becomes a float64 test of a feature
+(bias + c1*x1 + ..., rounded per operation, as the tree file defines features), each returned value a constant
+or a feature. The tree file lowers into the same form (its float32 splits by split_rewrite_proof), and the two
+programs are compared by the property machinery (solve.decide on properties.PairProblem with tolerance 0):
+the relaxed query proves, and a refutation is an exact float64 input on which the two really differ, replayed
+in the tree module and in the lifted code. Every query goes through query.run_query (SMT-LIB2, rlimit, budget).
 
-Bit-blasting both whole terms at once does not finish in minutes (two different adders behind a shared
-multiplier), so the claim is split (see `_prove_equal`): the compared expressions are matched to the tree's
-features by a small rewrite system that keeps every comparison's outcome (documented at `_normalise`), each
-node's float32 test is proved equal to one float64 comparison by Z3, and Z3 then compares the two decision
-structures over free feature variables. A difference found there is searched for among real inputs, so every
-counterexample is a real input on which the tree module and the code disagree.
+Only the subset the exporters emit is understood (the report's `assumptions` list what is taken as given):
++, -, * on doubles, comparisons, if/else, returns. Anything else is refused: Python's `/` raises on a zero
+divisor where IEEE gives inf, C's `f`-suffixed literals round decimal text to float32 directly, and both are
+outside the subset. Outputs are compared as numbers: -0.0 and +0.0 are the same action.
 
 C is read as ISO C99 with FLT_EVAL_METHOD 0 and no contraction (each operation rounded once), which is what
 the emitted source pins with #error and FP_CONTRACT pragmas; the report's `assumptions` say whether it does.
@@ -35,9 +36,14 @@ import z3
 
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
+from treegen.tree import Feature
+from treegen.verification.encoding import Box, prove_split_rewrites
+from treegen.verification.program import FeatureTable, PNode, Program, lower_tree
+from treegen.verification.properties import PairProblem
+from treegen.verification.solve import decide
 
-DEFAULT_RLIMIT = 200_000_000
 LANGUAGES = {"py": "py", "python": "py", "c": "c"}
+DEFAULT_BUDGET_S = 120.0
 RNE = z3.RNE()
 F64 = z3.Float64()
 F32 = z3.Float32()
@@ -47,13 +53,30 @@ class Unsupported(TreegenError):
     """The code uses a construct outside the subset the exporters emit, so nothing can be proved about it."""
 
 
-def validate_translation(tree, path, language: str, rlimit: int = DEFAULT_RLIMIT) -> dict:
+def validate_translation(tree, path, language: str, budget_s: float | None = DEFAULT_BUDGET_S) -> dict:
     """Prove or refute: act in the emitted file equals the tree file's function on every float64 input.
 
     tree: a Tree or a tree file path; path: the emitted .py or .c; language: "py" or "c".
-    Returns {"property", "verdict": "proved"|"refuted"|"unknown", "counterexample": None or
-    {"inputs": {name: float}, "tree": float, "code": float}, "seconds", "rlimit" (used), plus context}.
+    Returns {"property", "verdict": "proved"|"refuted"|"unknown"|"unknown (budget)", "counterexample": None or
+    {"inputs": {name: float}, "tree": float, "code": float}, "seconds", "rlimit", "queries", plus context}.
     """
+    t, path, lang = _arguments(tree, path, language)
+    started = time.perf_counter()
+    inputs = [z3.FP(f"in_{i}_{name}", F64) for i, name in enumerate(t.inputs)]
+    assumptions = ["float64 inputs and IEEE 754 binary64 arithmetic, round to nearest even, one rounding per operation",
+                   "outputs compared as numbers (-0.0 equals +0.0)"]
+    term = python_act_term(path, inputs) if lang == "py" else c_act_term(path, inputs, assumptions)
+    program = lift(term, inputs, t.inputs, str(path))
+    function = "act" if lang == "py" else "<prefix>_act"
+    report = _compare(t, program, started, budget_s)
+    report.update(property=(f"{function} in {path.name} returns the tree file's action (sha256 {t.sha256}) for "
+                            f"every float64 input, NaN and +-inf included"),
+                  assumptions=assumptions, language=lang, path=str(path), tree_sha256=t.sha256,
+                  code_program={"tests": sum(not nd.is_leaf for nd in program.nodes), "leaves": len(program.leaves)})
+    return report
+
+
+def _arguments(tree, path, language):
     t = tree if isinstance(tree, tree_mod.Tree) else tree_mod.load(tree)
     path = Path(path)
     lang = LANGUAGES.get(language)
@@ -61,323 +84,215 @@ def validate_translation(tree, path, language: str, rlimit: int = DEFAULT_RLIMIT
         raise TreegenError(f"translation validation: unknown language {language!r}; choose py or c")
     if not path.is_file():
         raise TreegenError(f"{path}: no such generated source file")
-    started = time.perf_counter()
-    inputs = [z3.FP(f"in_{i}_{name}", F64) for i, name in enumerate(t.inputs)]
-    assumptions = ["float64 inputs and IEEE 754 binary64 arithmetic, round to nearest even, one rounding per operation"]
-    if lang == "py":
-        code = python_act_term(path, inputs)
-    else:
-        code = c_act_term(path, inputs, assumptions)
-    prover = _Prover(rlimit)
-    verdict, witness, method = _prove_equal(t, inputs, code, prover)
-    function = "act" if lang == "py" else "<prefix>_act"
-    report = {
-        "property": (f"{function} in {path.name} returns the tree file's action (sha256 {t.sha256}) for every "
-                     f"float64 input, NaN and +-inf included"),
-        "verdict": verdict,
-        "counterexample": None,
-        "seconds": round(time.perf_counter() - started, 3),
-        "rlimit": prover.used,
-        "rlimit_budget": int(rlimit),
-        "method": method,
-        "queries": prover.queries,
-        "assumptions": assumptions,
-        "language": lang,
-        "path": str(path),
-        "tree_sha256": t.sha256,
-    }
-    if verdict == "refuted":
-        reference = tree_term(t, inputs)
-        report["counterexample"] = {
-            "inputs": {name: _fp_value(witness, x) for name, x in zip(t.inputs, inputs)},
-            "tree": _fp_value(witness, reference),
-            "code": _fp_value(witness, code),
-        }
-    elif verdict == "unknown":
-        report["reason"] = prover.reason
+    return t, path, lang
+
+
+def _compare(t, program: Program, started: float, budget_s, reference=None) -> dict:
+    """decide() on 'the tree and the program differ somewhere'; the report in translation form."""
+    rewrite = prove_split_rewrites(t)
+    deadline = None if budget_s is None else started + float(budget_s)
+    box = Box({}, nonfinite=True)
+    problem = PairProblem(t if reference is None else reference, program, box, 0.0)
+    outcome = decide(problem, z3.Context(), deadline)
+    queries = [rewrite] + outcome.queries
+    verdict = outcome.verdict if rewrite["result"] == "unsat" else "error"
+    report = {"verdict": verdict, "counterexample": None,
+              "seconds": round(time.perf_counter() - started, 3),
+              "rlimit": sum(int(q.get("rlimit", 0)) for q in queries),
+              "queries": queries, "method": "lifted to a decision program; relaxed proof, exact float64 witness",
+              "smt2_sha256": outcome.queries[0]["smt2_sha256"] if outcome.queries else None}
+    if rewrite["result"] != "unsat":
+        report["note"] = "the split rewrite proof failed: " + str(rewrite.get("wrong"))
+    if outcome.note:
+        report["note"] = outcome.note
+        report["reason"] = outcome.note
+    if outcome.state is not None:
+        state = outcome.state
+        code_out = float(program.evaluate([state])[0][0])
+        ref_out = float(problem.tree.predict([state])[0]) if reference is None else float(
+            reference.evaluate([state])[0][0])
+        report["counterexample"] = {"inputs": dict(zip(t.inputs, state)), "tree": ref_out, "code": code_out,
+                                    "found_by": outcome.found_by}
     return report
 
 
-class _Prover:
-    """Z3 checks sharing one resource budget; counts what they used (Z3's rlimit counter is global)."""
-
-    def __init__(self, rlimit: int):
-        self.budget = int(rlimit)
-        self.used = 0
-        self.queries = 0
-        self.reason = ""
-
-    def check(self, *constraints):
-        """(z3 result, model or None) for the conjunction of constraints, within what is left of the budget."""
-        solver = z3.Then("simplify", "fpa2bv", "simplify", "bit-blast", "sat").solver()
-        left = self.budget - self.used
-        if left <= 0:
-            self.reason = "rlimit budget spent"
-            return z3.unknown, None
-        solver.set("rlimit", left)
-        solver.add(*constraints)
-        before = _rlimit_count(solver)
-        result = solver.check()
-        self.used += max(0, _rlimit_count(solver) - before)
-        self.queries += 1
-        if result == z3.unknown:
-            self.reason = solver.reason_unknown()
-        return result, solver.model() if result == z3.sat else None
-
-    def valid(self, claim) -> bool:
-        return self.check(z3.Not(claim))[0] == z3.unsat
+# --- reading an IEEE term into the one form ----------------------------------------------------------------
+_CMP = {z3.Z3_OP_FPA_LE: "<=", z3.Z3_OP_FPA_LT: "<", z3.Z3_OP_FPA_GT: ">", z3.Z3_OP_FPA_GE: ">=",
+        z3.Z3_OP_FPA_EQ: "=="}
+_FLIP = {"<=": ">=", "<": ">", ">": "<", ">=": "<=", "==": "=="}
 
 
-def _prove_equal(t: tree_mod.Tree, inputs: list, code, prover: _Prover):
-    """(verdict, model with the inputs or None, method). Abstraction first, the whole query as a fallback.
+def lift(term, inputs: list, names, where: str, leaf=None) -> Program:
+    """A term of nested if-then-else over float64 comparisons, read as a Program. `leaf(term) -> PNode fields`
+    reads a returned value (default: a constant or a feature of the inputs)."""
+    index = {x.get_id(): i for i, x in enumerate(inputs)}
+    table = FeatureTable()
+    nodes: list[PNode] = []
 
-    1. Each expression the code compares is matched to one of the tree's features: both are normalised with
-       rules that keep every comparison's outcome (see `_normalise`) and must then be the same term. Each is
-       replaced by a fresh float64 variable for that feature.
-    2. Each tree node's test If(isNaN v, missing, float32(v) <= t) is proved by Z3 equal, for every float64 v,
-       to the single comparison the exporters are meant to emit, and replaced by it.
-    3. Z3 compares the two abstracted terms. Unsat proves the claim: every replacement kept the outcome of every
-       test, and the feature variables range over at least the values the features can take together. Sat
-       gives a region (the tests along both paths), which is searched for real inputs; a region without any
-       is ruled out and the comparison repeated.
-    """
-    features = _feature_terms(t, inputs)
-    variables = [z3.FP(f"feature_{k}", F64) for k in range(len(features))]
-    normal_code = _normalise_compared(code, {})
-    normal_features = [_normalise(f, {}) for f in features]
-    mapping = {}
-    for operand in _compared_operands(normal_code):
-        k = next((k for k, f in enumerate(normal_features) if f.eq(operand)), None)
-        if k is None:
-            return _monolithic(t, inputs, code, prover)
-        mapping[operand.get_id()] = (operand, variables[k])
-    code_abs = z3.substitute(normal_code, *mapping.values()) if mapping else normal_code
-    if not _only_compared(code_abs, variables):
-        return _monolithic(t, inputs, code, prover)
-    tree_abs = tree_term(t, variables, atom=lambda nd, v: _simple_test(nd, v, prover))
-    abstract = [code_abs != tree_abs]
-    back = [(v, f) for v, f in zip(variables, features)]
-    for _ in range(MAX_REFINEMENTS):
-        result, model = prover.check(*abstract)
-        if result == z3.unsat:
-            return "proved", None, "abstraction"
-        if result != z3.sat:
-            return "unknown", None, "abstraction"
-        region = _path_tests(code_abs, model) + _path_tests(tree_abs, model)
-        result, witness = prover.check(*[z3.substitute(lit, *back) for lit in region])
-        if result == z3.sat and z3.is_true(witness.eval(code != tree_term(t, inputs), model_completion=True)):
-            return "refuted", witness, "abstraction"
-        if result != z3.unsat and result != z3.sat:
-            return "unknown", None, "abstraction"
-        abstract.append(z3.Not(z3.And(*region)))  # no input reaches this region (or it shows no difference)
-    return _monolithic(t, inputs, code, prover)
+    def new(**fields) -> int:
+        nodes.append(PNode(len(nodes), **fields))
+        return len(nodes) - 1
 
+    def value_leaf(e) -> int:
+        if leaf is not None:
+            k = new(**leaf(e))
+        else:
+            c = _constant(e)
+            if c is not None:
+                if not math.isfinite(c):
+                    raise Unsupported(f"{where}: returns the non-finite constant {c!r}")
+                k = new(value=c)
+            else:
+                f = _feature(e, index, names, where)
+                k = new(output=table.add(f))
+        return k
 
-MAX_REFINEMENTS = 32
-_COMPARISONS = (z3.Z3_OP_FPA_LE, z3.Z3_OP_FPA_LT, z3.Z3_OP_FPA_GT, z3.Z3_OP_FPA_GE, z3.Z3_OP_FPA_EQ,
-                z3.Z3_OP_FPA_IS_NAN)
+    def build(e) -> int:
+        """The node for a term: an if-then-else becomes tests, anything else a leaf."""
+        if z3.is_app(e) and e.decl().kind() == z3.Z3_OP_ITE:  # no sharing: a program is a tree, not a DAG
+            c, a, b = e.children()
+            return branch(c, lambda: build(a), lambda: build(b))
+        return value_leaf(e)
 
+    def test(operand, bound: float, strict: bool, missing_left: bool, left, right) -> int:
+        f = _feature(operand, index, names, where)
+        k = new(feature=table.add(f), bound=bound, strict=strict, missing_left=missing_left)
+        lo, hi = left(), right()
+        nodes[k] = PNode(k, nodes[k].feature, bound, missing_left, lo, hi, strict=strict)
+        return k
 
-def _monolithic(t, inputs, code, prover):
-    result, model = prover.check(code != tree_term(t, inputs))
-    verdict = "proved" if result == z3.unsat else "refuted" if result == z3.sat else "unknown"
-    return verdict, model, "whole query"
+    def branch(c, then, other) -> int:
+        """Nodes that take `then` where condition c holds and `other` where it does not."""
+        if z3.is_true(c):
+            return then()
+        if z3.is_false(c):
+            return other()
+        kind = c.decl().kind() if z3.is_app(c) else None
+        if kind == z3.Z3_OP_NOT:
+            return branch(c.children()[0], other, then)
+        if kind in (z3.Z3_OP_AND, z3.Z3_OP_OR):
+            first, rest = c.children()[0], c.children()[1:]
+            tail = (z3.And if kind == z3.Z3_OP_AND else z3.Or)(*rest) if len(rest) > 1 else rest[0]
+            if kind == z3.Z3_OP_AND:
+                return branch(first, lambda: branch(tail, then, other), other)
+            return branch(first, then, lambda: branch(tail, then, other))
+        if kind == z3.Z3_OP_FPA_IS_NAN:
+            # isNaN(v): the test v <= +inf, NaN right, sends exactly the NaNs right
+            return test(c.children()[0], math.inf, False, False, other, then)
+        if kind in _CMP:
+            a, b = c.children()
+            op = _CMP[kind]
+            ca, cb = _constant(a), _constant(b)
+            if ca is not None and cb is not None:
+                raise Unsupported(f"{where}: a comparison of two constants")
+            if ca is not None:
+                a, b, cb, op = b, a, ca, _FLIP[op]
+            if cb is None:
+                if op == "==" and a.eq(b):  # v == v: false only for NaN
+                    return branch(z3.fpIsNaN(a), other, then)
+                raise Unsupported(f"{where}: a comparison of two computed values")
+            if math.isnan(cb):
+                return other()  # every comparison with NaN is false
+            if op == "<=":
+                return test(a, cb, False, False, then, other)
+            if op == "<":
+                return test(a, cb, True, False, then, other)
+            if op == ">":  # not (v <= c), NaN to the left side, which is `other`
+                return test(a, cb, False, True, other, then)
+            if op == ">=":
+                return test(a, cb, True, True, other, then)
+            # v == c:  v <= c and not v < c
+            return test(a, cb, False, False, lambda: test(a, cb, True, False, other, then), other)
+        raise Unsupported(f"{where}: condition {c.sexpr()[:80]} is outside the emitted subset")
 
-
-def _walk(term):
-    """Every distinct subterm of a term, once."""
-    seen, stack = set(), [term]
-    while stack:
-        e = stack.pop()
-        if e.get_id() in seen:
-            continue
-        seen.add(e.get_id())
-        yield e
-        if z3.is_app(e):
-            stack.extend(e.children())
-
-
-def _is_ground(e) -> bool:
-    return not z3.z3util.get_vars(e)
+    root = build(term)
+    if root != 0:  # a constant function: the root is a leaf already at index 0
+        raise RuntimeError("lift: the root must be node 0")
+    return Program(tuple(names), tuple(table.features), tuple(nodes), where)
 
 
 def _constant(e):
-    """The float a ground float64 term stands for, or None (not ground, not float64, or NaN)."""
-    if not z3.is_fp(e) or e.sort() != F64 or not _is_ground(e):
+    """The float a ground float64 term stands for, or None (not ground or not float64)."""
+    if not z3.is_fp(e) or e.sort() != F64 or z3.z3util.get_vars(e):
         return None
-    if z3.is_true(z3.simplify(z3.fpIsNaN(e))):
-        return None
-    bits = z3.simplify(z3.fpToIEEEBV(e)).as_long()
+    v = z3.simplify(e)
+    if z3.is_true(z3.simplify(z3.fpIsNaN(v))):
+        return math.nan
+    bits = z3.simplify(z3.fpToIEEEBV(v)).as_long()
     return struct.unpack("<d", struct.pack("<Q", bits))[0]
-
-
-def _normalise(e, memo):
-    """A float64 expression rewritten so that every comparison of it has the same outcome:
-    1*x -> x (exact), +0 + x and x + +0 -> x (at most the sign of a zero changes), x - y -> x + -y (IEEE
-    defines it so), c*x with c < 0 -> -((-c)*x) (rounding to nearest is symmetric), --x -> x. Changing the
-    sign of a zero inside +, -, * changes at most the sign of a zero result, so the rules compose; no rule
-    touches division, where it would not."""
-    key = e.get_id()
-    if key in memo:
-        return memo[key]
-    out = e
-    if z3.is_app(e) and e.num_args() and _constant(e) is None:
-        kids = [_normalise(c, memo) if z3.is_fp(c) else c for c in e.children()]
-        kind = e.decl().kind()
-        if kind == z3.Z3_OP_FPA_MUL and _is_rne(kids[0]):
-            a, b = kids[1], kids[2]
-            ca, cb = _constant(a), _constant(b)
-            if ca == 1.0:
-                out = b
-            elif cb == 1.0:
-                out = a
-            elif ca is not None and math.copysign(1.0, ca) < 0:
-                out = _normalise(z3.fpNeg(z3.fpMul(RNE, _fp64(-ca), b)), memo)
-            elif cb is not None and math.copysign(1.0, cb) < 0:
-                out = _normalise(z3.fpNeg(z3.fpMul(RNE, a, _fp64(-cb))), memo)
-            else:
-                out = z3.fpMul(RNE, a, b)
-        elif kind == z3.Z3_OP_FPA_ADD and _is_rne(kids[0]):
-            a, b = kids[1], kids[2]
-            if _is_positive_zero(a):
-                out = b
-            elif _is_positive_zero(b):
-                out = a
-            else:
-                out = z3.fpAdd(RNE, a, b)
-        elif kind == z3.Z3_OP_FPA_SUB and _is_rne(kids[0]):
-            out = _normalise(z3.fpAdd(RNE, kids[1], z3.fpNeg(kids[2])), memo)
-        elif kind == z3.Z3_OP_FPA_NEG:
-            inner = kids[0]
-            out = inner.children()[0] if z3.is_app(inner) and inner.decl().kind() == z3.Z3_OP_FPA_NEG else z3.fpNeg(inner)
-        else:
-            out = e.decl()(*kids)
-    memo[key] = out
-    return out
 
 
 def _is_rne(e) -> bool:
     return z3.is_app(e) and e.decl().kind() == z3.Z3_OP_FPA_RM_NEAREST_TIES_TO_EVEN
 
 
-def _is_positive_zero(e) -> bool:
+def _feature(e, index: dict, names, where: str) -> Feature:
+    """A float64 expression read as a feature (bias + c1*x1 + ..., each operation rounded, left to right) with
+    the same value up to the sign of a zero result: x - y = x + (-y) and c*x = -((-c)*x) exactly in IEEE,
+    1*x and 0 + p are p, addition and multiplication commute."""
+    lin = _linear(e, index)
+    if lin is None:
+        raise Unsupported(f"{where}: the expression {_short(e)} is not a sum of constant multiples of inputs "
+                          f"(only +, - and * by a constant are in the emitted subset)")
+    bias, terms = lin
+    name = " + ".join([repr(bias)] * (bias != 0.0) + [f"{c!r}*{names[i]}" for i, c in terms]) or "0.0"
+    return Feature(name, tuple(terms), bias)
+
+
+def _short(e) -> str:
+    text = e.sexpr().replace("\n", " ")
+    return text if len(text) < 90 else text[:87] + "..."
+
+
+def _product(e, index):
+    """(input index, coefficient) for c*x, x*c, x, -x or -(c*x); None otherwise."""
+    if e.get_id() in index:
+        return index[e.get_id()], 1.0
+    if not z3.is_app(e):
+        return None
+    kind = e.decl().kind()
+    if kind == z3.Z3_OP_FPA_NEG:
+        inner = _product(e.children()[0], index)
+        return None if inner is None else (inner[0], -inner[1])
+    if kind == z3.Z3_OP_FPA_MUL and _is_rne(e.children()[0]):
+        a, b = e.children()[1:]
+        for x, c in ((a, b), (b, a)):
+            cv = _constant(c)
+            if x.get_id() in index and cv is not None and math.isfinite(cv):
+                return index[x.get_id()], cv
+    return None
+
+
+def _linear(e, index):
+    """(bias, [(input, coefficient), ...]) or None."""
     c = _constant(e)
-    return c == 0.0 and math.copysign(1.0, c) > 0
+    if c is not None:
+        return (c, []) if math.isfinite(c) else None
+    p = _product(e, index)
+    if p is not None:
+        return 0.0, [p]
+    if not z3.is_app(e):
+        return None
+    kind = e.decl().kind()
+    if kind in (z3.Z3_OP_FPA_ADD, z3.Z3_OP_FPA_SUB) and _is_rne(e.children()[0]):
+        a, b = e.children()[1:]
+        orders = [(a, b, 1.0)] if kind == z3.Z3_OP_FPA_SUB else [(a, b, 1.0), (b, a, 1.0)]
+        for prefix, last, _ in orders:
+            p = _product(last, index)
+            if p is None:
+                continue
+            if kind == z3.Z3_OP_FPA_SUB:
+                p = (p[0], -p[1])
+            pre = _linear(prefix, index)
+            if pre is not None:
+                return pre[0], pre[1] + [p]
+    return None
 
 
-def _normalise_compared(term, memo):
-    """The code term with `_normalise` applied to the operands of its comparisons only: a returned value keeps
-    its exact bits."""
-    key = term.get_id()
-    if key in memo:
-        return memo[key]
-    out = term
-    if z3.is_app(term) and term.num_args():
-        if term.decl().kind() in _COMPARISONS:
-            out = term.decl()(*[_normalise(c, {}) for c in term.children()])
-        else:
-            out = term.decl()(*[_normalise_compared(c, memo) for c in term.children()])
-    memo[key] = out
-    return out
-
-
-def _compared_operands(term) -> list:
-    operands = {}
-    for e in _walk(term):
-        if z3.is_app(e) and e.decl().kind() in _COMPARISONS:
-            for child in e.children():
-                if not _is_ground(child):
-                    operands.setdefault(child.get_id(), child)
-    return list(operands.values())
-
-
-def _only_compared(term, variables) -> bool:
-    """True when no input is left and each feature variable occurs only as an operand of a comparison."""
-    names = {str(v) for v in variables}
-    if {str(v) for v in z3.z3util.get_vars(term)} - names:
-        return False
-    for e in _walk(term):
-        if z3.is_app(e) and e.decl().kind() not in _COMPARISONS:
-            if any(z3.is_const(c) and str(c) in names for c in e.children()):
-                return False
-    return str(term) not in names
-
-
-_NODE_LEMMAS: dict = {}
-
-
-def _simple_test(nd, v, prover):
-    """The node's test as one float64 comparison against float32_le_bound(threshold), NaN to its missing side,
-    where Z3 proves that equal to the file's float32 rule for every float64 v; else the rule itself."""
-    bound = tree_mod.float32_le_bound(nd.threshold)
-    key = (struct.pack("<d", nd.threshold), struct.pack("<d", bound), nd.missing_left)
-
-    def form(x):
-        b = _fp64(bound)
-        return z3.Not(z3.fpGT(x, b)) if nd.missing_left else z3.fpLEQ(x, b)
-
-    if key not in _NODE_LEMMAS:  # one lemma per (threshold, missing side), over its own variable
-        x = z3.FP("lemma_v", F64)
-        _NODE_LEMMAS[key] = prover.valid(_float32_rule(nd, x) == form(x))
-    return form(v) if _NODE_LEMMAS[key] else _float32_rule(nd, v)
-
-
-def _path_tests(term, model) -> list:
-    """The tests an ITE term takes on its way to its value under a model, as literals."""
-    literals = []
-    while z3.is_app(term) and term.decl().kind() == z3.Z3_OP_ITE:
-        cond, then, other = term.children()
-        taken = z3.is_true(model.eval(cond, model_completion=True))
-        literals.append(cond if taken else z3.Not(cond))
-        term = then if taken else other
-    return literals
-
-
-# --- the tree file's function, from its own semantics --------------------------------------------------
 def _fp64(value: float) -> z3.FPRef:
     """An exact float64 constant (built from its bits, so no decimal parsing is involved)."""
     bits = struct.unpack("<Q", struct.pack("<d", float(value)))[0]
     return z3.fpBVToFP(z3.BitVecVal(bits, 64), F64)
-
-
-def _feature_terms(t: tree_mod.Tree, inputs: list) -> list:
-    """Every feature as the file defines it: bias + c1*x1 + c2*x2 ..., left to right, each operation rounded."""
-    features = []
-    for f in t.features:
-        acc = _fp64(f.bias)
-        for i, c in f.terms:
-            acc = z3.fpAdd(RNE, acc, z3.fpMul(RNE, _fp64(c), inputs[i]))
-        features.append(acc)
-    return features
-
-
-def _float32_rule(nd, v):
-    """The tree file's test: NaN goes to `missing`, else left iff float32(v) <= threshold."""
-    as_f32 = z3.fpFPToFP(RNE, z3.fpFPToFP(RNE, v, F32), F64)  # float32(v), exactly widened back
-    return z3.If(z3.fpIsNaN(v), z3.BoolVal(nd.missing_left), z3.fpLEQ(as_f32, _fp64(nd.threshold)))
-
-
-def tree_term(t: tree_mod.Tree, inputs: list, atom=None) -> z3.FPRef:
-    """The tree's action as one Z3 term over float64 inputs (or over feature variables, with `atom`)."""
-    if atom is None:
-        features, test = _feature_terms(t, inputs), _float32_rule
-    else:
-        features, test = inputs, atom
-    order, stack = [], [0]
-    while stack:  # children before parents, without recursion (trees may be 64 deep)
-        k = stack.pop()
-        order.append(k)
-        nd = t.nodes[k]
-        if not nd.is_leaf:
-            stack += [nd.left, nd.right]
-    value = {}
-    for k in reversed(order):
-        nd = t.nodes[k]
-        if nd.is_leaf:
-            value[k] = _fp64(nd.value)
-        else:
-            value[k] = z3.If(test(nd, features[nd.feature]), value[nd.left], value[nd.right])
-    return value[0]
 
 
 # --- symbolic execution of the emitted subset -------------------------------------------------------------
@@ -493,8 +408,11 @@ def _py_value(node, env, at):
         v = _py_value(node.operand, env, at)
         return z3.fpNeg(v) if isinstance(node.op, ast.USub) else v
     if isinstance(node, ast.BinOp):
-        ops = {ast.Add: z3.fpAdd, ast.Sub: z3.fpSub, ast.Mult: z3.fpMul, ast.Div: z3.fpDiv}
+        ops = {ast.Add: z3.fpAdd, ast.Sub: z3.fpSub, ast.Mult: z3.fpMul}
         op = ops.get(type(node.op))
+        if isinstance(node.op, ast.Div):  # IEEE would give inf at a zero divisor; Python raises instead
+            raise Unsupported(f"{at}: division is outside the emitted subset (Python raises ZeroDivisionError on a "
+                              f"zero divisor, IEEE division does not)")
         if op is None:
             raise Unsupported(f"{at}: operator {type(node.op).__name__} is outside the emitted subset")
         if all(isinstance(x, ast.Constant) and type(x.value) is int for x in (node.left, node.right)):
@@ -633,8 +551,8 @@ def _c_constant(node, at):
         value = float.fromhex(body) if body.startswith(("0x", "-0x")) else float(body)
         if suffix == "l":
             raise Unsupported(f"{at}: long double constant {node.value} is outside the emitted subset")
-        if suffix == "f":
-            return z3.fpFPToFP(RNE, z3.fpFPToFP(RNE, _fp64(value), F32), F64)
+        if suffix == "f":  # C rounds the decimal text to float32 once; reading it through float64 would round twice
+            raise Unsupported(f"{at}: float constant {node.value} (f suffix) is outside the emitted subset")
         return _fp64(value)
     if node.type in ("int", "unsigned int", "long int", "unsigned long int"):
         return int(text.rstrip("ul"), 0)
@@ -659,10 +577,10 @@ def _c_value(node, env, at):
     if isinstance(node, c_ast.UnaryOp) and node.op in ("-", "+"):
         v = _c_value(node.expr, env, at)
         return z3.fpNeg(v) if node.op == "-" else v
-    if isinstance(node, c_ast.BinaryOp) and node.op in ("+", "-", "*", "/"):
+    if isinstance(node, c_ast.BinaryOp) and node.op in ("+", "-", "*"):
         if all(isinstance(x, c_ast.Constant) and x.type == "int" for x in (node.left, node.right)):
             raise Unsupported(f"{at}: integer arithmetic is outside the emitted subset")
-        op = {"+": z3.fpAdd, "-": z3.fpSub, "*": z3.fpMul, "/": z3.fpDiv}[node.op]
+        op = {"+": z3.fpAdd, "-": z3.fpSub, "*": z3.fpMul}[node.op]
         return op(RNE, _c_value(node.left, env, at), _c_value(node.right, env, at))
     if isinstance(node, c_ast.TernaryOp):
         return z3.If(_c_bool(node.cond, env, at), _c_value(node.iftrue, env, at), _c_value(node.iffalse, env, at))
