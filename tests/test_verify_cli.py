@@ -223,7 +223,6 @@ def test_exported_code_that_does_not_reproduce_fails_with_a_clear_message(tmp_pa
     assert res["verdict"] == "refuted" and res["replay"]["tree"]["reproduces"]
     assert res["replay"]["c:liar.c"] == {"output": 1.0, "reproduces": False}
     assert res["replays"] is False and res["as_expected"] is False
-    monkeypatch.setitem(sys.modules, "treegen.verification.translation", None)  # not under test here
     spec = write_spec(tmp_path, SIGN_SPEC.replace('kind = "sign"', 'kind = "sign"\nexpect = "refuted"'))
     assert main(["verify", str(planted_tree(tmp_path)), "--spec", str(spec), "--no-teacher",
                  "--generated", str(gen)]) == 1
@@ -231,28 +230,19 @@ def test_exported_code_that_does_not_reproduce_fails_with_a_clear_message(tmp_pa
     assert "c:liar.c DOES NOT reproduce" in out and "the exported code disagrees with the tree" in out
 
 
-def test_translation_validation_results_are_properties(tmp_path, monkeypatch, capsys):
+def test_translation_validation_results_are_properties(tmp_path, capsys):
     gen = tmp_path / "gen"
     gen.mkdir()
     (gen / "liar.c").write_text("double liar_act(const double *obs) { (void)obs; return 1.0; }\n")
-    monkeypatch.setitem(sys.modules, "treegen.verification.translation", None)
     spec = write_spec(tmp_path, SIGN_SPEC)
-    assert main(["verify", str(SAMPLE), "--spec", str(spec), "--no-teacher", "--generated", str(gen)]) == 0
-    assert "treegen.verification.translation is not available" in capsys.readouterr().out
-
-    def validate_translation(tree, path, language):
-        return {"property": f"{path.name} equals the tree", "verdict": "refuted", "seconds": 0.01, "rlimit": 7,
-                "counterexample": {"inputs": {"x": 0.0, "theta": 0.1, "x_dot": 0.0, "theta_dot": 0.0}}}
-
-    fake = types.ModuleType("treegen.verification.translation")
-    fake.validate_translation = validate_translation
-    monkeypatch.setitem(sys.modules, "treegen.verification.translation", fake)
     report = tmp_path / "r.json"
     assert main(["verify", str(SAMPLE), "--spec", str(spec), "--no-teacher", "--generated", str(gen),
                  "--report", str(report)]) == 1
-    tv = [p for p in json.loads(report.read_text())["properties"] if p["kind"] == "translation"]
-    assert len(tv) == 1 and tv[0]["verdict"] == "refuted" and tv[0]["language"] == "c"
-    assert tv[0]["replay"]["c:liar.c"]["reproduces"]  # liar returns 1.0, the tree does not
+    tv = {p["function"]: p for p in json.loads(report.read_text())["properties"] if p["kind"] == "translation"}
+    assert tv["act"]["verdict"] == "refuted" and tv["act"]["language"] == "c"
+    assert tv["act"]["replay"]["c:liar.c"]["reproduces"]  # liar returns 1.0 where the tree does not
+    assert tv["path"]["verdict"] == "error" and "_path" in tv["path"]["note"]  # no path function to check
+    assert "REFUTED  translation   translation liar.c act" in capsys.readouterr().out
 
 
 # --- the teacher check ------------------------------------------------------------------------------------

@@ -251,6 +251,14 @@ class Domain:
     def split_at(self, feature: Feature, y: float, missing_left: bool, strict: bool = False):
         """(goes-left, goes-right) for the float64 test: left iff v <= y (v < y when strict), or v is NaN and
         missing_left. A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish."""
+        if math.isinf(y):  # the tests an isNaN or isInf check reads as: exact in every mode
+            f = self.feature(feature)
+            if y > 0:
+                inside = disj(f.ninf, f.finite) if strict else neg(f.nan)
+            else:
+                inside = False if strict else f.ninf
+            left = disj(conj(f.nan, missing_left), inside)
+            return left, neg(left)
         settled = self.decided(feature, y, strict)
         if settled is not None:
             return settled, not settled

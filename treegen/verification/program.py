@@ -63,6 +63,9 @@ class Program:
             k = p
         return out[::-1]
 
+    def predict(self, states) -> np.ndarray:
+        return self.evaluate(states)[0]
+
     def evaluate(self, states) -> tuple[np.ndarray, np.ndarray]:
         """Exact float64 evaluation: (outputs, leaf ids) for states (n, inputs)."""
         s = np.atleast_2d(np.asarray(states, dtype=np.float64))

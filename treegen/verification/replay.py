@@ -75,9 +75,15 @@ class PyController:
         if not hasattr(module, "act"):
             raise TreegenError(f"{source}: no act(obs) function")
         self._act = module.act
+        self._explain = getattr(module, "explain", None)
 
     def act(self, state) -> float:
         return float(self._act([float(v) for v in state]))
+
+    def path(self, state) -> list[int] | None:
+        if self._explain is None:
+            return None
+        return [int(step["node"]) for step in self._explain([float(v) for v in state])]
 
     def close(self) -> None:
         pass
@@ -130,6 +136,17 @@ class Replayers:
             if path_nodes is not None:
                 entry["path"] = path_nodes
         return entry
+
+    def replay_path(self, path: Path, language: str, state, expected: list[int]) -> dict:
+        """The exported path function's node list at state; it reproduces when it differs from expected."""
+        ctl = self._get(path, language)
+        if isinstance(ctl, TreegenError):
+            return {"error": str(ctl), "reproduces": False}
+        try:
+            nodes = ctl.path(state)
+        except Exception as e:  # a broken explain that raises is a reproduced difference, reported as such
+            return {"raised": f"{type(e).__name__}: {e}", "reproduces": True}
+        return {"path": nodes, "reproduces": nodes != expected}
 
     def close(self) -> None:
         for ctl in self._built.values():

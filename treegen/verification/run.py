@@ -95,49 +95,48 @@ def _replay(problem, state, replayers: Replayers) -> dict:
     return out
 
 
-def translation_properties(tree: tree_mod.Tree, replayers: Replayers) -> list[dict]:
-    """Translation validation of each exported .py and .c, by the export stage's validator, as properties."""
+def translation_properties(tree: tree_mod.Tree, replayers: Replayers, budget_s: float | None = None) -> list[dict]:
+    """Translation validation of each exported .py and .c: act, and the path function (explain / <prefix>_path)."""
+    from treegen.verification.pathcheck import validate_path_function
+    from treegen.verification.translation import DEFAULT_BUDGET_S, validate_translation
+
     sources = [(p, "py") for p in replayers.sources["py"]] + [(p, "c") for p in replayers.sources["c"]]
-    if not sources:
-        return []
-    try:
-        from treegen.verification.translation import validate_translation
-    except ImportError as e:
-        return [{"name": "translation validation", "kind": "translation", "verdict": "unavailable",
-                 "as_expected": True, "replays": True,
-                 "note": f"treegen.verification.translation is not available ({e}); the export stage provides it"}]
+    budget = DEFAULT_BUDGET_S if budget_s is None else budget_s
     out = []
     for path, language in sources:
-        t0 = time.perf_counter()
-        try:
-            r = validate_translation(tree, path, language)
-        except TreegenError as e:
-            r = {"property": f"{path.name} equals the tree", "verdict": "error", "note": str(e)}
-        except Exception as e:  # the validator belongs to the export stage: its crash is a failed check, not ours
-            r = {"property": f"{path.name} equals the tree", "verdict": "error",
-                 "note": f"validate_translation raised {type(e).__name__}: {e}"}
-        rel = path.relative_to(replayers.root) if replayers.root else path
-        res = {"name": f"translation {rel.as_posix()}", "description": str(r.get("property", "")),
-               "kind": "translation", "expect": "holds",
-               "source": str(path), "language": language, "verdict": r.get("verdict"),
-               "counterexample": r.get("counterexample"), "seconds": r.get("seconds", time.perf_counter() - t0),
-               "rlimit": r.get("rlimit"), "replays": True}
-        for k in ("note", "smt2_sha256"):
-            if k in r:
-                res[k] = r[k]
-        cex = res["counterexample"]
-        if isinstance(cex, dict) and isinstance(cex.get("inputs"), dict):
-            res["replay"] = _replay_translation(tree, replayers, path, language, cex["inputs"])
-            res["replays"] = all(r.get("reproduces") for r in res["replay"].values())
-        res["as_expected"] = res["verdict"] == "proved"
-        out.append(res)
+        for what, check in (("act", validate_translation), ("path", validate_path_function)):
+            t0 = time.perf_counter()
+            try:
+                r = check(tree, path, language, budget_s=budget)
+            except TreegenError as e:
+                r = {"property": f"{path.name} {what} equals the tree", "verdict": "error", "note": str(e)}
+            rel = path.relative_to(replayers.root) if replayers.root else path
+            label = {"act": "act", "path": "explain" if language == "py" else "path"}[what]
+            res = {"name": f"translation {rel.as_posix()} {label}", "description": str(r.get("property", "")),
+                   "kind": "translation", "expect": "holds", "source": str(path), "language": language,
+                   "function": label, "verdict": r.get("verdict"), "counterexample": r.get("counterexample"),
+                   "seconds": r.get("seconds", time.perf_counter() - t0), "rlimit": r.get("rlimit"),
+                   "queries": r.get("queries", []), "replays": True}
+            for k in ("note", "smt2_sha256", "assumptions", "code_program"):
+                if k in r:
+                    res[k] = r[k]
+            cex = res["counterexample"]
+            if isinstance(cex, dict) and isinstance(cex.get("inputs"), dict):
+                res["replay"] = _replay_translation(tree, replayers, path, language, cex["inputs"], what)
+                res["replays"] = all(v.get("reproduces") for v in res["replay"].values())
+            res["as_expected"] = res["verdict"] == "proved"
+            out.append(res)
     return out
 
 
-def _replay_translation(tree, replayers: Replayers, path: Path, language: str, inputs: dict) -> dict:
-    """A translation counterexample replays when the exported code's action differs from the tree module's."""
+def _replay_translation(tree, replayers: Replayers, path: Path, language: str, inputs: dict, what: str) -> dict:
+    """A counterexample replays when the exported code's action (or reported path) differs from the tree module's."""
     state = [float(inputs[name]) for name in tree.inputs]
     action = float(tree.predict([state])[0])
+    if what == "path":
+        expected = [step["node"] for step in tree.decision_path(state)]
+        entry = replayers.replay_path(path, language, state, expected)
+        return {"tree": {"path": expected, "reproduces": True}, f"{language}:{path.name}": entry}
 
     def differs(_state, code_action):
         return not (code_action == action or (code_action != code_action and action != action))

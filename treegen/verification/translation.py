@@ -94,12 +94,13 @@ def _compare(t, program: Program, started: float, budget_s, reference=None) -> d
     box = Box({}, nonfinite=True)
     problem = PairProblem(t if reference is None else reference, program, box, 0.0)
     outcome = decide(problem, z3.Context(), deadline)
-    queries = [rewrite] + outcome.queries
+    queries = outcome.queries
     verdict = outcome.verdict if rewrite["result"] == "unsat" else "error"
     report = {"verdict": verdict, "counterexample": None,
               "seconds": round(time.perf_counter() - started, 3),
               "rlimit": sum(int(q.get("rlimit", 0)) for q in queries),
               "queries": queries, "method": "lifted to a decision program; relaxed proof, exact float64 witness",
+              "split_rewrite": {k: v for k, v in rewrite.items() if k != "smt2"},
               "smt2_sha256": outcome.queries[0]["smt2_sha256"] if outcome.queries else None}
     if rewrite["result"] != "unsat":
         report["note"] = "the split rewrite proof failed: " + str(rewrite.get("wrong"))
