@@ -150,3 +150,106 @@ def test_bad_arguments_are_errors(tree, tmp_path):
         validate_translation(tree, PY, "rust")
     with pytest.raises(TreegenError, match="no such"):
         validate_translation(tree, tmp_path / "missing.py", "py")
+
+
+# --- the gaps mutation testing found: false proofs, unknowns, unchecked path functions ----------------------------
+def _c_copy(tmp_path, text: str):
+    folder = tmp_path / "c"
+    folder.mkdir(exist_ok=True)
+    shutil.copy(C.with_suffix(".h"), folder)
+    out = folder / C.name
+    out.write_text(text)
+    return out
+
+
+def test_an_f_suffixed_c_literal_is_refused_not_proved(tree, tmp_path):
+    """C rounds 2.33...1f to float32 once; reading it through float64 rounds twice and once 'proved' a wrong leaf."""
+    c_compiler()
+    leaf = next(nd for nd in tree.leaves if nd.value == 2.3325821359952292)
+    text = C.read_text()
+    old = f"return {leaf.value!r};"
+    assert text.count(old) == 1
+    broken = _c_copy(tmp_path, text.replace(old, "return 2.3325821161270141601562500000000000000001f;"))
+    with pytest.raises(TreegenError, match="f suffix"):
+        validate_translation(tree, broken, "c")
+
+
+def test_python_division_is_refused_not_proved(tree, tmp_path):
+    """act with 1.0/x_dot added raises at x_dot = 0 in Python; IEEE division would say inf and once 'proved' it."""
+    text = PY.read_text()
+    old = "    x_dot = float(obs[2])\n"
+    assert text.count(old) == 2
+    odd = tmp_path / "div.py"
+    odd.write_text(text.replace(old, old + "    unused = 1.0 / x_dot\n", 1))
+    with pytest.raises(TreegenError, match="division"):
+        validate_translation(tree, odd, "py")
+
+
+@pytest.mark.parametrize("language", ["py", "c"])
+def test_a_coefficient_moved_one_ulp_is_refuted_with_a_counterexample_that_replays(tree, tmp_path, language):
+    f = next(f for f in tree.features if len(f.terms) == 2)
+    c = f.terms[1][1]
+    moved = math.nextafter(c, math.inf)
+    if language == "py":
+        text, old = PY.read_text(), f"{f.name} = theta + {c!r} * theta_dot  # feature"
+        new = old.replace(repr(c), repr(moved))
+        assert text.count(old) == 1
+        broken = tmp_path / "ulp.py"
+        broken.write_text(text.replace(old, new))
+        act = load_python(broken, "ulp").act
+    else:
+        c_compiler()
+        text = C.read_text()
+        old = f"const double {f.name} = theta + {c!r} * theta_dot;"
+        assert text.count(old) == 1, old
+        broken = _c_copy(tmp_path, text.replace(old, old.replace(repr(c), repr(moved))))
+        batch = CBatch(broken, tree, tmp_path, STRICT + ["-O2"], "ulp")
+        act = lambda s: batch.act(np.array([s]))[0]  # noqa: E731
+    report = validate_translation(tree, broken, language)
+    assert report["verdict"] == "refuted", report
+    assert _disagree(tree, act, report["counterexample"]["inputs"])
+
+
+def test_a_mutant_of_the_c_path_table_is_refuted(tree, tmp_path):
+    from treegen.verification.pathcheck import validate_path_function
+
+    c_compiler()
+    assert validate_path_function(tree, C, "c")["verdict"] == "proved"
+    nd = next(nd for nd in tree.nodes if not nd.is_leaf and tree.nodes[nd.left].is_leaf)
+    text = C.read_text()
+    old = f", {nd.left}, {nd.right}}}, /* node {nd.id}:"
+    assert text.count(old) == 1
+    broken = _c_copy(tmp_path, text.replace(old, f", {nd.right}, {nd.left}}}, /* node {nd.id}:"))
+    report = validate_path_function(tree, broken, "c")
+    assert report["verdict"] == "refuted", report
+    state = [report["counterexample"]["inputs"][n] for n in tree.inputs]
+    batch = CBatch(broken, tree, tmp_path, STRICT + ["-O2"], "pathmut")
+    from treegen.verification.replay import CController
+    ctl = CController(broken, len(tree.inputs))
+    try:
+        assert ctl.path(state) != [s["node"] for s in tree.decision_path(state)]
+    finally:
+        ctl.close()
+    del batch
+
+
+def test_a_mutant_of_the_python_explain_table_is_refuted(tree, tmp_path):
+    from treegen.verification.pathcheck import validate_path_function
+
+    assert validate_path_function(tree, PY, "py")["verdict"] == "proved"
+    nd = next(nd for nd in tree.nodes if not nd.is_leaf and tree.nodes[nd.left].is_leaf)
+    bound = tree_mod.float32_le_bound(nd.threshold)
+    text = PY.read_text()
+    old = f"({nd.feature}, {bound!r}, "
+    assert text.count(old) >= 1
+    start = text.index(f"# The nodes as rules")
+    head, table = text[:start], text[start:]
+    assert table.count(old) == 1
+    broken = tmp_path / "explain.py"
+    broken.write_text(head + table.replace(old, f"({nd.feature}, {math.nextafter(bound, -math.inf)!r}, "))
+    report = validate_path_function(tree, broken, "py")
+    assert report["verdict"] == "refuted", report
+    state = [report["counterexample"]["inputs"][n] for n in tree.inputs]
+    module = load_python(broken, "explain_mutant")
+    assert [s["node"] for s in module.explain(state)] != [s["node"] for s in tree.decision_path(state)]
+    assert module.act(state) == tree.predict([state])[0] or math.isnan(module.act(state))  # act untouched
