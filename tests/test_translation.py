@@ -200,7 +200,7 @@ def test_a_coefficient_moved_one_ulp_is_refuted_with_a_counterexample_that_repla
     else:
         c_compiler()
         text = C.read_text()
-        old = f"const double {f.name} = theta + {c!r} * theta_dot;"
+        old = f"const double {f.name} = theta + rounded({c!r} * theta_dot);"
         assert text.count(old) == 1, old
         broken = _c_copy(tmp_path, text.replace(old, old.replace(repr(c), repr(moved))))
         batch = CBatch(broken, tree, tmp_path, STRICT + ["-O2"], "ulp")

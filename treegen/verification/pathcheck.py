@@ -592,9 +592,11 @@ def _c_path(path: Path, inputs):
         if isinstance(n, c_ast.Decl) and isinstance(n.type, c_ast.ArrayDecl) and isinstance(n.init, c_ast.InitList):
             elem = n.type.type
             sname = elem.type.name if isinstance(elem, c_ast.TypeDecl) and isinstance(elem.type, c_ast.Struct) else None
+            if sname is None:
+                continue  # only the struct tables are read (another array used by the function is refused there)
             rows = []
             for item in n.init.exprs:
-                if sname is None or not isinstance(item, c_ast.InitList) or len(item.exprs) != len(structs[sname]):
+                if not isinstance(item, c_ast.InitList) or len(item.exprs) != len(structs.get(sname, ())):
                     raise tr.Unsupported(f"{where}: table {n.name} is not an array of struct initialisers")
                 rows.append({k: _c_literal(v, where) for k, v in zip(structs[sname], item.exprs)})
             globals_[n.name] = rows
@@ -603,6 +605,8 @@ def _c_path(path: Path, inputs):
         raise tr.Unsupported(f"{where}: {fn.decl.name} must take (const double obs[N], int nodes[M])")
     out_size = _array_size(params[1].type, where)
     ci = _CInterp(globals_, where)
+    ci.rounded = any(isinstance(n, c_ast.FuncDef) and n.decl.name == "rounded" and tr._is_identity(n)
+                     for n in unit.ext)
     env = {params[0].name: tr._Obs(inputs), params[1].name: _CArray(out_size)}
 
     def run(env_, p):
@@ -788,4 +792,7 @@ class _CInterp:
             raise tr.Unsupported(f"{at}: operator {e.op} on these values is outside the emitted subset")
         if isinstance(e, c_ast.Cast):
             return self.expr(e.expr, env, p, at)
+        if isinstance(e, c_ast.FuncCall) and isinstance(e.name, c_ast.ID) and e.name.name == "rounded" \
+                and getattr(self, "rounded", False) and e.args is not None and len(e.args.exprs) == 1:
+            return self.expr(e.args.exprs[0], env, p, at)  # rounded(p) returns p (translation.c_act_term)
         raise tr.Unsupported(f"{at}: expression {type(e).__name__} is outside the emitted subset")
