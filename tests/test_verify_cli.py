@@ -294,3 +294,50 @@ def test_an_equivalence_with_a_missing_tree_file_fails_before_any_query(tmp_path
     assert main(["verify", str(SAMPLE), "--spec", str(spec), "--no-teacher"]) == 2
     captured = capsys.readouterr()
     assert "missing.json: no such tree file" in captured.err and captured.out == ""
+
+
+# --- vacuous results, non-finite claims, boxes outside the plant, the time budget --------------------------------
+GENERATED_TREE = Path(__file__).resolve().parent.parent / "generated" / "tree.json"
+OPERATING = 'box = { x = [-0.15, 0.15], theta = [-0.2, 0.2], x_dot = [-0.2, 0.2], theta_dot = [-2.0, 2.0] }'
+
+
+def _run(tmp_path, text, capsys):
+    spec = write_spec(tmp_path, text)
+    report = tmp_path / "v.json"
+    rc = main(["verify", str(GENERATED_TREE), "--spec", str(spec), "--no-teacher", "--report", str(report)])
+    out = capsys.readouterr().out
+    return rc, out, (json.loads(report.read_text()) if report.exists() else None)
+
+
+@pytest.mark.parametrize("extra", ["at_most = 100", ""], ids=["unreachable at_most", "certified at the box's edge"])
+def test_a_threshold_over_states_the_box_never_reaches_is_vacuous_not_proved(tmp_path, capsys, extra):
+    claim = "force > 0" if extra else "force > 2.99"
+    rc, out, report = _run(tmp_path, f'[[property]]\nname = "t"\nkind = "threshold"\nfeature = "pole_urgency"\n'
+                                     f'claim = "{claim}"\n{extra}\n{OPERATING}\n', capsys)
+    assert rc == 1 and "VACUOUS" in out and "proves nothing" in out
+    assert report["properties"][0]["verdict"] == "vacuous"
+
+
+@pytest.mark.parametrize("claim", ["force >= 1e999", "force >= -1e999", "force > 1e-999"])
+def test_a_claim_number_that_is_not_a_float64_is_refused(tmp_path, capsys, claim):
+    spec = write_spec(tmp_path, f'[[property]]\nname = "a"\nkind = "sign"\nclaim = "{claim}"\n')
+    assert main(["verify", str(GENERATED_TREE), "--spec", str(spec), "--no-teacher"]) == 2
+    assert "not a finite float64" in capsys.readouterr().err
+
+
+def test_a_box_outside_the_plant_is_refused_and_one_beyond_it_warned(tmp_path, capsys):
+    spec = write_spec(tmp_path, '[[property]]\nname = "a"\nkind = "sign"\nclaim = "force >= 0"\n'
+                                'box = { theta = [0.3, 0.5] }\n')
+    assert main(["verify", str(GENERATED_TREE), "--spec", str(spec), "--no-teacher"]) == 2
+    assert "outside the plant's range" in capsys.readouterr().err
+    rc, out, _ = _run(tmp_path, '[[property]]\nname = "b"\nkind = "output_bounds"\nbox = { theta = [0.1, 0.5] }\n',
+                      capsys)
+    assert rc == 0 and "reaches beyond the plant's range" in out
+
+
+def test_a_property_over_its_time_budget_ends_unknown_budget(tmp_path, capsys):
+    rc, out, report = _run(tmp_path, '[[property]]\nname = "law"\nkind = "equivalence"\ntime_budget_s = 1e-6\n'
+                                     'law = { bias = 0.0, coefficients = { theta = 10.0 } }\ntolerance = 0.5\n'
+                                     'box = { theta = [-0.2, 0.2], theta_dot = [-1, 1] }\n', capsys)
+    assert rc == 1 and report["properties"][0]["verdict"] == "unknown (budget)"
+    assert "UNKNOWN (BUDGET)" in out and "time budget ran out" in out

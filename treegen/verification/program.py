@@ -150,8 +150,8 @@ def _lower_law(tree, nd, table, next_id, extra) -> PNode:
 
     f = law_feature(tree, nd)
     if f is None:
-        raise TreegenError(f"leaf {nd.id}: a law over a derived feature cannot be encoded exactly (laws over the "
-                           f"inputs only)")
+        raise TreegenError(f"leaf {nd.id}: its law uses a derived feature; the verifier encodes laws over the raw "
+                           f"inputs only (a derived feature inside a law is a rounding of a rounding)")
     k = table.add(f)
     nan_value = law_nan_output(tree, nd)
     low_id, mid_id, value_id, high_id, nan_id = next_id, next_id + 1, next_id + 2, next_id + 3, next_id + 4
@@ -168,6 +168,4 @@ def _lower_law(tree, nd, table, next_id, extra) -> PNode:
 
 def law_nan_output(tree: Tree, nd) -> float:
     """What the tree file says a leaf whose law evaluates to NaN returns (read from Tree.leaf_output)."""
-    state = [math.nan] * len(tree.inputs)
-    fn = getattr(tree, "leaf_output", None)
-    return float(fn(nd.id, state)) if fn is not None else tree.action_low
+    return float(tree.leaf_output(nd.id, [math.nan] * len(tree.features)))

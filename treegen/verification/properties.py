@@ -290,7 +290,7 @@ def _next_float(x: Fraction, upward: bool) -> float:
     return f
 
 
-def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context) -> dict:
+def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context, deadline: float | None = None) -> dict:
     """The smallest c (direction above; largest for below) such that feature > c implies the claim over the box.
 
     The relaxed optimum over the bad leaves bounds every float64 state's feature value (it over-approximates them),
@@ -308,6 +308,8 @@ def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context) -> d
     opt.add(*dom.constraints)
     opt.add(violation)
     handle = opt.maximize(value) if above else opt.minimize(value)
+    if deadline is not None:
+        opt.set("timeout", max(1, int((deadline - time.perf_counter()) * 1000)))
     t0 = time.perf_counter()
     before = rlimit_count(opt)
     result = opt.check()
@@ -318,14 +320,17 @@ def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context) -> d
         out.update(certified=None, note="no state in the box violates the claim: every c works")
         return out
     if result != z3.sat:
-        out.update(certified=None, note=f"Z3 answered unknown: {opt.reason_unknown()}")
+        budget = deadline is not None and time.perf_counter() >= deadline - 0.01
+        out.update(certified=None, verdict="unknown (budget)" if budget else "unknown",
+                   note="the time budget ran out in the threshold optimum" if budget else
+                   f"Z3 answered unknown: {opt.reason_unknown()}")
         return out
     bound = handle.upper_values() if above else handle.lower_values()
     if numeral(bound[0]) != 0:
         out.update(certified=None, note="the feature is unbounded over the violating states")
         return out
     c = _next_float(numeral(bound[1]), upward=above)
-    proof = decide(problem_for(prop, tree, (feature, op, c)), ctx)
+    proof = decide(problem_for(prop, tree, (feature, op, c)), ctx, deadline)
     out["queries"] += proof.queries
     out["certified"] = c
     out["certificate"] = proof.verdict

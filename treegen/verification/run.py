@@ -16,7 +16,8 @@ from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.verification import spec as spec_mod
 from treegen.verification import teacher_check
-from treegen.verification.encoding import prove_split_rewrites
+from treegen.verification.encoding import Domain, as_z3, prove_split_rewrites
+from treegen.verification.query import run_query
 from treegen.verification.properties import certify_threshold, describe, problem_for
 from treegen.verification.replay import Replayers
 from treegen.verification.rounding import from_hex, hex_float
@@ -26,33 +27,43 @@ VERDICTS_OK = {"holds": "proved", "refuted": "refuted"}
 
 
 def check_property(prop: spec_mod.Property, tree: tree_mod.Tree, replayers: Replayers) -> dict:
-    """Prove or refute one property in a fresh Z3 context; a refutation carries its replays."""
+    """Prove or refute one property in a fresh Z3 context, within its time budget; a refutation carries its
+    replays; a proof over an empty set of states is 'vacuous', not a success."""
     ctx = z3.Context()
     t0 = time.perf_counter()
+    deadline = t0 + prop.time_budget_s
     res = {"name": prop.name, "kind": prop.kind, "description": prop.description, "expect": prop.expect,
-           "spec": prop.raw, "box": prop.box.to_dict(), "counterexample": None, "replay": None}
+           "spec": prop.raw, "box": prop.box.to_dict(), "counterexample": None, "replay": None,
+           "time_budget_s": prop.time_budget_s}
+    warnings = list(prop.warnings)
     queries, problem, outcome = [], None, None
     try:
         if prop.kind == "threshold":
-            res["threshold"] = _certified_threshold(prop, tree, ctx, replayers)
+            res["threshold"] = _certified_threshold(prop, tree, ctx, replayers, deadline)
             queries = res["threshold"].pop("queries")
         if prop.kind != "threshold" or prop.at_most is not None:
             problem = problem_for(prop, tree, _at_most_condition(prop, tree))
-            outcome = decide(problem, ctx)
+            outcome = decide(problem, ctx, deadline)
             queries = outcome.queries + queries  # the deciding query first: it is the property's main query
             verdict, note = outcome.verdict, outcome.note
         else:  # the property is the certificate itself; its query is the first carrying SMT-LIB2 text
             thr = res["threshold"]
             note = thr.get("note")
             if thr["certified"] is None:
-                verdict = "proved" if note and note.startswith("no state") else "unknown"
+                verdict = "proved" if note and note.startswith("no state") else thr.get("verdict", "unknown")
             else:
-                verdict = "proved" if thr["certificate"] == "proved" else "unknown"
+                verdict = "proved" if thr["certificate"] == "proved" else thr["certificate"]
+        if prop.kind == "threshold" and verdict == "proved":
+            verdict, why = _vacuous_threshold(prop, tree, res.get("threshold", {}), queries, deadline)
+            if why:
+                warnings.append(why)
     except EncodingBug as e:
         verdict, note, outcome = "error", str(e), None
     res["verdict"] = verdict
     if note:
         res["note"] = note
+    if warnings:
+        res["warnings"] = warnings
     if outcome is not None and outcome.state is not None:
         res["counterexample"] = dict(describe(tree, outcome.state), found_by=outcome.found_by)
         res["replay"] = _replay(problem, outcome.state, replayers)
@@ -70,6 +81,27 @@ def check_property(prop: spec_mod.Property, tree: tree_mod.Tree, replayers: Repl
     return res
 
 
+def _vacuous_threshold(prop, tree, thr: dict, queries: list, deadline) -> tuple[str, str | None]:
+    """'vacuous' when no state of the box has feature > c (c the at_most bound or the certified threshold)."""
+    c = prop.at_most if prop.at_most is not None else thr.get("certified")
+    if c is None:
+        return "proved", None
+    feature = spec_mod.threshold_feature(prop, tree)
+    op = ">" if prop.direction == "above" else "<"
+    ctx = z3.Context()
+    dom = Domain(ctx, tree.inputs, prop.box, "relaxed")
+    cond = as_z3(dom.compare(feature, op, c), ctx)
+    s = z3.Solver(ctx=ctx)
+    s.add(*dom.constraints, cond)
+    record, _ = run_query(s, f"is any state of the box at {feature.name} {op} {c!r}", deadline)
+    queries.append(record)
+    if record["result"] == "unsat":
+        which = "at_most" if prop.at_most is not None else "the certified threshold"
+        return "vacuous", (f"no state of the box has {feature.name} {op} {c!r} ({which}): the implication holds "
+                           f"because nothing reaches it, which proves nothing")
+    return "proved", None
+
+
 def _at_most_condition(prop, tree):
     """For a threshold with at_most: the condition 'feature > at_most' (or <) under which the claim must hold."""
     if prop.kind != "threshold":
@@ -78,9 +110,9 @@ def _at_most_condition(prop, tree):
     return spec_mod.threshold_feature(prop, tree), op, prop.at_most
 
 
-def _certified_threshold(prop, tree, ctx, replayers) -> dict:
+def _certified_threshold(prop, tree, ctx, replayers, deadline=None) -> dict:
     """The certified threshold, its witness replayed like a counterexample (it shows c cannot go lower)."""
-    thr = certify_threshold(prop, tree, ctx)
+    thr = certify_threshold(prop, tree, ctx, deadline)
     if thr.get("witness") is not None:
         state = [from_hex(v) for v in thr["witness"]["state_hex"]]
         thr["witness"]["replay"] = _replay(problem_for(prop, tree), state, replayers)
@@ -200,7 +232,8 @@ def _fmt_state(tree, cex) -> str:
 
 
 def _lines(res: dict, tree) -> list[str]:
-    head = f"{_tag(res['as_expected'])} {res['verdict'].upper():8} {res['kind']:13} {res['name']}"
+    tag = "WARN" if res.get("verdict") == "vacuous" else _tag(res["as_expected"])
+    head = f"{tag} {res['verdict'].upper():8} {res['kind']:13} {res['name']}"
     if res.get("rlimit") is not None:
         head += f"  ({res.get('solver_seconds', res.get('seconds', 0)):.3f} s, rlimit {res['rlimit']})"
     if res.get("expect") == "refuted":
@@ -208,6 +241,8 @@ def _lines(res: dict, tree) -> list[str]:
     lines = [head]
     if res.get("note"):
         lines.append(f"       note: {res['note']}")
+    for w in res.get("warnings", []):
+        lines.append(f"       warning: {w}")
     thr = res.get("threshold")
     if thr:
         if thr.get("certified") is not None:

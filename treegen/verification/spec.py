@@ -19,7 +19,9 @@ from treegen.verification.encoding import Box
 KINDS = ("output_bounds", "sign", "threshold", "equivalence")
 EXPECT = ("holds", "refuted")
 _CLAIM = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|<|>)\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
-_COMMON = {"name", "kind", "description", "expect", "box", "nonfinite", "teacher_samples"}
+_COMMON = {"name", "kind", "description", "expect", "box", "nonfinite", "teacher_samples", "time_budget_s"}
+DEFAULT_BUDGET_S = 60.0  # per property; past it the verdict is 'unknown (budget)'
+PLANT_RANGE = {"x": (-1.0, 1.0), "theta": (-0.2, 0.2)}  # InvertedPendulum-v5: the rail, and |theta| > 0.2 fails
 _KEYS = {
     "output_bounds": _COMMON | {"low", "high"},
     "sign": _COMMON | {"claim"},
@@ -68,6 +70,8 @@ class Property:
     law: Law | None = None
     tolerance: float = 0.0
     teacher_samples: int = 10000
+    time_budget_s: float = DEFAULT_BUDGET_S
+    warnings: list = field(default_factory=list)
     raw: dict = field(default_factory=dict)
 
 
@@ -91,7 +95,7 @@ def load_spec(path: Path | str) -> SpecFile:
         raise TreegenError(f"{path}: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as e:
         raise TreegenError(f"{path}: not valid TOML ({e})") from None
-    unknown = set(data) - {"property", "seed", "description"}
+    unknown = set(data) - {"property", "seed", "description", "time_budget_s"}
     if unknown:
         raise TreegenError(f"{path}: unknown top-level key {sorted(unknown)[0]!r} (expected [[property]] tables)")
     seed = data.get("seed", 0)
@@ -100,9 +104,14 @@ def load_spec(path: Path | str) -> SpecFile:
     raw_props = data.get("property", [])
     if not isinstance(raw_props, list) or not raw_props:
         raise TreegenError(f"{path}: no [[property]] tables")
+    budget = data.get("time_budget_s", DEFAULT_BUDGET_S)
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not 0 < budget < math.inf:
+        raise TreegenError(f"{path}: 'time_budget_s' must be a positive number of seconds")
     props, names = [], set()
     for k, raw in enumerate(raw_props):
         prop = _property(path, k, raw)
+        if "time_budget_s" not in raw:
+            prop.time_budget_s = float(budget)
         if prop.name in names:
             raise TreegenError(f"{path}: property name {prop.name!r} is used twice")
         names.add(prop.name)
@@ -134,6 +143,10 @@ def _property(path: Path, k: int, raw: dict) -> Property:
     prop = Property(name=name, kind=kind, source=where, expect=expect, raw=raw,
                     description=_str(raw, "description", "", fail),
                     box=_box(raw, fail), teacher_samples=_int(raw, "teacher_samples", 10000, fail))
+    if "time_budget_s" in raw:
+        prop.time_budget_s = _num(raw, "time_budget_s", DEFAULT_BUDGET_S, fail)
+        if prop.time_budget_s <= 0:
+            fail("'time_budget_s' must be positive")
     if kind == "output_bounds":
         prop.low, prop.high = _num(raw, "low", None, fail), _num(raw, "high", None, fail)
         if prop.low is not None and prop.high is not None and not prop.low <= prop.high:
@@ -213,7 +226,11 @@ def _claim(raw, fail) -> Claim:
     m = _CLAIM.match(text) if isinstance(text, str) else None
     if not m:
         fail(f"'claim' must read like \"force >= 0\" (the action, one of < <= > >=, a number), got {text!r}")
-    return Claim(m.group(2), float(m.group(3)), text.strip())
+    value = float(m.group(3))
+    mantissa = re.split(r"[eE]", m.group(3))[0]
+    if not math.isfinite(value) or (value == 0.0 and re.search(r"[1-9]", mantissa)):
+        fail(f"claim {text.strip()!r}: the number {m.group(3)} is not a finite float64 (it would be read as {value})")
+    return Claim(m.group(2), value, text.strip())
 
 
 def _feature(v, fail):
@@ -277,6 +294,33 @@ def bind(prop: Property, tree: Tree) -> None:
             fail(f"{prop.other} has inputs {list(other.inputs)}, the tree has {list(tree.inputs)}")
     if prop.kind == "threshold":
         threshold_feature(prop, tree)
+    _check_plant_range(prop, tree, fail)
+    if prop.claim is not None and prop.kind in ("sign", "threshold"):
+        c, op = prop.claim.value, prop.claim.op
+        lo, hi = tree.action_low, tree.action_high
+        never = (op in (">", ">=") and (c > hi or (c == hi and op == ">"))) or \
+            (op in ("<", "<=") and (c < lo or (c == lo and op == "<")))
+        always = (op in (">", ">=") and (c < lo or (c == lo and op == ">="))) or \
+            (op in ("<", "<=") and (c > hi or (c == hi and op == "<=")))
+        if never:
+            prop.warnings.append(f"the claim {prop.claim.text!r} fails for every action in [{lo}, {hi}]")
+        if always:
+            prop.warnings.append(f"the claim {prop.claim.text!r} holds for every action in [{lo}, {hi}]: vacuous")
+
+
+def _check_plant_range(prop, tree, fail) -> None:
+    """A box wholly outside the plant's states is refused; one reaching beyond them gets a warning."""
+    if tuple(tree.inputs) != ("x", "theta", "x_dot", "theta_dot"):
+        return
+    for name, (lo, hi) in prop.box.bounds.items():
+        if name not in PLANT_RANGE:
+            continue
+        plo, phi = PLANT_RANGE[name]
+        if hi < plo or lo > phi:
+            fail(f"box.{name} = [{lo}, {hi}] lies outside the plant's range [{plo}, {phi}] (InvertedPendulum-v5): "
+                 f"a result there is about states the controller never sees")
+        if lo < plo or hi > phi:
+            prop.warnings.append(f"box.{name} = [{lo}, {hi}] reaches beyond the plant's range [{plo}, {phi}]")
 
 
 def threshold_feature(prop: Property, tree: Tree) -> Feature:
