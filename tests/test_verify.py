@@ -320,3 +320,33 @@ def test_verdicts_agree_with_the_reference_ieee_encoding(seed):
     assert ours.verdict == expected
     if ours.verdict == "refuted":
         assert problem.violated(ours.state)
+
+
+# --- affine leaves (tree file version 2) ------------------------------------------------------------------------
+def affine_tree(coefficient=7.5) -> tree_mod.Tree:
+    """IF theta <= 0.05 THEN clip(0.1 + c*theta + 1.4*theta_dot) ELSE 3.0, laws over the raw inputs."""
+    t = one_split(0.05)
+    raw = tuple(Feature(n, ((i, 1.0),)) for i, n in enumerate(t.inputs))
+    nodes = (tree_mod.Node(0, feature=1, threshold=0.05, left=1, right=2, missing_left=True),
+             tree_mod.Node(1, value=0.1, law=((1, coefficient), (3, 1.4))), tree_mod.Node(2, value=3.0))
+    return tree_mod.Tree(t.inputs, raw, nodes, "force", -3.0, 3.0, {})
+
+
+def test_every_property_kind_decides_on_affine_leaves():
+    t = affine_tree()
+    box = Box({"x": (0.0, 0.0), "theta": (-0.2, 0.2), "x_dot": (0.0, 0.0), "theta_dot": (-1.0, 1.0)})
+    assert decide(BoundsProblemFor(t, Box({}, nonfinite=True)), z3.Context()).verdict == "proved"
+    out = decide(LeafProblem(t, box, lambda v: not v >= 0.0, claim=(">=", 0.0)), z3.Context())
+    assert out.verdict == "refuted" and t.predict([out.state])[0] < 0  # the law goes negative: a real witness
+    right = Box({"x": (0.0, 0.0), "theta": (0.0, 0.04), "x_dot": (0.0, 0.0), "theta_dot": (0.0, 1.0)})
+    assert decide(LeafProblem(t, right, lambda v: not v >= 0.0, claim=(">=", 0.0)), z3.Context()).verdict == "proved"
+    other = affine_tree(math.nextafter(7.5, 8.0))
+    pair = decide(PairProblem(t, other, box, 0.0), z3.Context())
+    assert pair.verdict == "refuted" and t.predict([pair.state])[0] != other.predict([pair.state])[0]
+    assert decide(PairProblem(t, affine_tree(), box, 0.0), z3.Context()).verdict == "proved"
+
+
+def BoundsProblemFor(t, box):
+    from treegen.verification.properties import BoundsProblem
+
+    return BoundsProblem(t, box, t.action_low, t.action_high)
