@@ -224,7 +224,6 @@ def test_exported_code_that_does_not_reproduce_fails_with_a_clear_message(tmp_pa
     assert res["verdict"] == "refuted" and res["replay"]["tree"]["reproduces"]
     assert res["replay"]["c:liar.c"] == {"output": 1.0, "reproduces": False}
     assert res["replays"] is False and res["as_expected"] is False
-    monkeypatch.setitem(sys.modules, "treegen.verification.translation", None)  # not under test here
     spec = write_spec(tmp_path, SIGN_SPEC.replace('kind = "sign"', 'kind = "sign"\nexpect = "refuted"'))
     assert main(["verify", str(planted_tree(tmp_path)), "--spec", str(spec), "--no-teacher",
                  "--generated", str(gen)]) == 1
@@ -232,28 +231,19 @@ def test_exported_code_that_does_not_reproduce_fails_with_a_clear_message(tmp_pa
     assert "c:liar.c DOES NOT reproduce" in out and "the exported code disagrees with the tree" in out
 
 
-def test_translation_validation_results_are_properties(tmp_path, monkeypatch, capsys):
+def test_translation_validation_results_are_properties(tmp_path, capsys):
     gen = tmp_path / "gen"
     gen.mkdir()
     (gen / "liar.c").write_text("double liar_act(const double *obs) { (void)obs; return 1.0; }\n")
-    monkeypatch.setitem(sys.modules, "treegen.verification.translation", None)
     spec = write_spec(tmp_path, SIGN_SPEC)
-    assert main(["verify", str(SAMPLE), "--spec", str(spec), "--no-teacher", "--generated", str(gen)]) == 0
-    assert "treegen.verification.translation is not available" in capsys.readouterr().out
-
-    def validate_translation(tree, path, language):
-        return {"property": f"{path.name} equals the tree", "verdict": "refuted", "seconds": 0.01, "rlimit": 7,
-                "counterexample": {"inputs": {"x": 0.0, "theta": 0.1, "x_dot": 0.0, "theta_dot": 0.0}}}
-
-    fake = types.ModuleType("treegen.verification.translation")
-    fake.validate_translation = validate_translation
-    monkeypatch.setitem(sys.modules, "treegen.verification.translation", fake)
     report = tmp_path / "r.json"
     assert main(["verify", str(SAMPLE), "--spec", str(spec), "--no-teacher", "--generated", str(gen),
                  "--report", str(report)]) == 1
-    tv = [p for p in json.loads(report.read_text())["properties"] if p["kind"] == "translation"]
-    assert len(tv) == 1 and tv[0]["verdict"] == "refuted" and tv[0]["language"] == "c"
-    assert tv[0]["replay"]["c:liar.c"]["reproduces"]  # liar returns 1.0, the tree does not
+    tv = {p["function"]: p for p in json.loads(report.read_text())["properties"] if p["kind"] == "translation"}
+    assert tv["act"]["verdict"] == "refuted" and tv["act"]["language"] == "c"
+    assert tv["act"]["replay"]["c:liar.c"]["reproduces"]  # liar returns 1.0 where the tree does not
+    assert tv["path"]["verdict"] == "error" and "_path" in tv["path"]["note"]  # no path function to check
+    assert "REFUTED  translation   translation liar.c act" in capsys.readouterr().out
 
 
 # --- the teacher check ------------------------------------------------------------------------------------
@@ -304,3 +294,50 @@ def test_an_equivalence_with_a_missing_tree_file_fails_before_any_query(tmp_path
     assert main(["verify", str(SAMPLE), "--spec", str(spec), "--no-teacher"]) == 2
     captured = capsys.readouterr()
     assert "missing.json: no such tree file" in captured.err and captured.out == ""
+
+
+# --- vacuous results, non-finite claims, boxes outside the plant, the time budget --------------------------------
+GENERATED_TREE = Path(__file__).resolve().parent.parent / "generated" / "tree.json"
+OPERATING = 'box = { x = [-0.15, 0.15], theta = [-0.2, 0.2], x_dot = [-0.2, 0.2], theta_dot = [-2.0, 2.0] }'
+
+
+def _run(tmp_path, text, capsys):
+    spec = write_spec(tmp_path, text)
+    report = tmp_path / "v.json"
+    rc = main(["verify", str(GENERATED_TREE), "--spec", str(spec), "--no-teacher", "--report", str(report)])
+    out = capsys.readouterr().out
+    return rc, out, (json.loads(report.read_text()) if report.exists() else None)
+
+
+@pytest.mark.parametrize("extra", ["at_most = 100", ""], ids=["unreachable at_most", "certified at the box's edge"])
+def test_a_threshold_over_states_the_box_never_reaches_is_vacuous_not_proved(tmp_path, capsys, extra):
+    claim = "force > 0" if extra else "force > 2.99"
+    rc, out, report = _run(tmp_path, f'[[property]]\nname = "t"\nkind = "threshold"\nfeature = "pole_urgency"\n'
+                                     f'claim = "{claim}"\n{extra}\n{OPERATING}\n', capsys)
+    assert rc == 1 and "VACUOUS" in out and "proves nothing" in out
+    assert report["properties"][0]["verdict"] == "vacuous"
+
+
+@pytest.mark.parametrize("claim", ["force >= 1e999", "force >= -1e999", "force > 1e-999"])
+def test_a_claim_number_that_is_not_a_float64_is_refused(tmp_path, capsys, claim):
+    spec = write_spec(tmp_path, f'[[property]]\nname = "a"\nkind = "sign"\nclaim = "{claim}"\n')
+    assert main(["verify", str(GENERATED_TREE), "--spec", str(spec), "--no-teacher"]) == 2
+    assert "not a finite float64" in capsys.readouterr().err
+
+
+def test_a_box_outside_the_plant_is_refused_and_one_beyond_it_warned(tmp_path, capsys):
+    spec = write_spec(tmp_path, '[[property]]\nname = "a"\nkind = "sign"\nclaim = "force >= 0"\n'
+                                'box = { theta = [0.3, 0.5] }\n')
+    assert main(["verify", str(GENERATED_TREE), "--spec", str(spec), "--no-teacher"]) == 2
+    assert "outside the plant's range" in capsys.readouterr().err
+    rc, out, _ = _run(tmp_path, '[[property]]\nname = "b"\nkind = "output_bounds"\nbox = { theta = [0.1, 0.5] }\n',
+                      capsys)
+    assert rc == 0 and "reaches beyond the plant's range" in out
+
+
+def test_a_property_over_its_time_budget_ends_unknown_budget(tmp_path, capsys):
+    rc, out, report = _run(tmp_path, '[[property]]\nname = "law"\nkind = "equivalence"\ntime_budget_s = 1e-6\n'
+                                     'law = { bias = 0.0, coefficients = { theta = 10.0 } }\ntolerance = 0.5\n'
+                                     'box = { theta = [-0.2, 0.2], theta_dot = [-1, 1] }\n', capsys)
+    assert rc == 1 and report["properties"][0]["verdict"] == "unknown (budget)"
+    assert "UNKNOWN (BUDGET)" in out and "time budget ran out" in out

@@ -13,7 +13,8 @@ from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.verification import spec as spec_mod
 from treegen.verification import teacher_check
-from treegen.verification.encoding import prove_split_rewrites
+from treegen.verification.encoding import Domain, as_z3, prove_split_rewrites
+from treegen.verification.query import run_query
 from treegen.verification.properties import certify_threshold, describe, problem_for
 from treegen.verification.replay import Replayers
 from treegen.verification.rounding import from_hex, hex_float
@@ -23,33 +24,43 @@ VERDICTS_OK = {"holds": "proved", "refuted": "refuted"}
 
 
 def check_property(prop: spec_mod.Property, tree: tree_mod.Tree, replayers: Replayers) -> dict:
-    """Prove or refute one property in a fresh Z3 context; a refutation carries its replays."""
+    """Prove or refute one property in a fresh Z3 context, within its time budget; a refutation carries its
+    replays; a proof over an empty set of states is 'vacuous', not a success."""
     ctx = z3.Context()
     t0 = time.perf_counter()
+    deadline = t0 + prop.time_budget_s
     res = {"name": prop.name, "kind": prop.kind, "description": prop.description, "expect": prop.expect,
-           "spec": prop.raw, "box": prop.box.to_dict(), "counterexample": None, "replay": None}
+           "spec": prop.raw, "box": prop.box.to_dict(), "counterexample": None, "replay": None,
+           "time_budget_s": prop.time_budget_s}
+    warnings = list(prop.warnings)
     queries, problem, outcome = [], None, None
     try:
         if prop.kind == "threshold":
-            res["threshold"] = _certified_threshold(prop, tree, ctx, replayers)
+            res["threshold"] = _certified_threshold(prop, tree, ctx, replayers, deadline)
             queries = res["threshold"].pop("queries")
         if prop.kind != "threshold" or prop.at_most is not None:
             problem = problem_for(prop, tree, _at_most_condition(prop, tree))
-            outcome = decide(problem, ctx)
+            outcome = decide(problem, ctx, deadline)
             queries = outcome.queries + queries  # the deciding query first: it is the property's main query
             verdict, note = outcome.verdict, outcome.note
         else:  # the property is the certificate itself; its query is the first carrying SMT-LIB2 text
             thr = res["threshold"]
             note = thr.get("note")
             if thr["certified"] is None:
-                verdict = "proved" if note and note.startswith("no state") else "unknown"
+                verdict = "proved" if note and note.startswith("no state") else thr.get("verdict", "unknown")
             else:
-                verdict = "proved" if thr["certificate"] == "proved" else "unknown"
+                verdict = "proved" if thr["certificate"] == "proved" else thr["certificate"]
+        if prop.kind == "threshold" and verdict == "proved":
+            verdict, why = _vacuous_threshold(prop, tree, res.get("threshold", {}), queries, deadline)
+            if why:
+                warnings.append(why)
     except EncodingBug as e:
         verdict, note, outcome = "error", str(e), None
     res["verdict"] = verdict
     if note:
         res["note"] = note
+    if warnings:
+        res["warnings"] = warnings
     if outcome is not None and outcome.state is not None:
         res["counterexample"] = dict(describe(tree, outcome.state), found_by=outcome.found_by)
         res["replay"] = _replay(problem, outcome.state, replayers)
@@ -67,6 +78,27 @@ def check_property(prop: spec_mod.Property, tree: tree_mod.Tree, replayers: Repl
     return res
 
 
+def _vacuous_threshold(prop, tree, thr: dict, queries: list, deadline) -> tuple[str, str | None]:
+    """'vacuous' when no state of the box has feature > c (c the at_most bound or the certified threshold)."""
+    c = prop.at_most if prop.at_most is not None else thr.get("certified")
+    if c is None:
+        return "proved", None
+    feature = spec_mod.threshold_feature(prop, tree)
+    op = ">" if prop.direction == "above" else "<"
+    ctx = z3.Context()
+    dom = Domain(ctx, tree.inputs, prop.box, "relaxed")
+    cond = as_z3(dom.compare(feature, op, c), ctx)
+    s = z3.Solver(ctx=ctx)
+    s.add(*dom.constraints, cond)
+    record, _ = run_query(s, f"is any state of the box at {feature.name} {op} {c!r}", deadline)
+    queries.append(record)
+    if record["result"] == "unsat":
+        which = "at_most" if prop.at_most is not None else "the certified threshold"
+        return "vacuous", (f"no state of the box has {feature.name} {op} {c!r} ({which}): the implication holds "
+                           f"because nothing reaches it, which proves nothing")
+    return "proved", None
+
+
 def _at_most_condition(prop, tree):
     """For a threshold with at_most: the condition 'feature > at_most' (or <) under which the claim must hold."""
     if prop.kind != "threshold":
@@ -75,9 +107,9 @@ def _at_most_condition(prop, tree):
     return spec_mod.threshold_feature(prop, tree), op, prop.at_most
 
 
-def _certified_threshold(prop, tree, ctx, replayers) -> dict:
+def _certified_threshold(prop, tree, ctx, replayers, deadline=None) -> dict:
     """The certified threshold, its witness replayed like a counterexample (it shows c cannot go lower)."""
-    thr = certify_threshold(prop, tree, ctx)
+    thr = certify_threshold(prop, tree, ctx, deadline)
     if thr.get("witness") is not None:
         state = [from_hex(v) for v in thr["witness"]["state_hex"]]
         thr["witness"]["replay"] = _replay(problem_for(prop, tree), state, replayers)
@@ -92,49 +124,48 @@ def _replay(problem, state, replayers: Replayers) -> dict:
     return out
 
 
-def translation_properties(tree: tree_mod.Tree, replayers: Replayers) -> list[dict]:
-    """Translation validation of each exported .py and .c, by the export stage's validator, as properties."""
+def translation_properties(tree: tree_mod.Tree, replayers: Replayers, budget_s: float | None = None) -> list[dict]:
+    """Translation validation of each exported .py and .c: act, and the path function (explain / <prefix>_path)."""
+    from treegen.verification.pathcheck import validate_path_function
+    from treegen.verification.translation import DEFAULT_BUDGET_S, validate_translation
+
     sources = [(p, "py") for p in replayers.sources["py"]] + [(p, "c") for p in replayers.sources["c"]]
-    if not sources:
-        return []
-    try:
-        from treegen.verification.translation import validate_translation
-    except ImportError as e:
-        return [{"name": "translation validation", "kind": "translation", "verdict": "unavailable",
-                 "as_expected": True, "replays": True,
-                 "note": f"treegen.verification.translation is not available ({e}); the export stage provides it"}]
+    budget = DEFAULT_BUDGET_S if budget_s is None else budget_s
     out = []
     for path, language in sources:
-        t0 = time.perf_counter()
-        try:
-            r = validate_translation(tree, path, language)
-        except TreegenError as e:
-            r = {"property": f"{path.name} equals the tree", "verdict": "error", "note": str(e)}
-        except Exception as e:  # the validator belongs to the export stage: its crash is a failed check, not ours
-            r = {"property": f"{path.name} equals the tree", "verdict": "error",
-                 "note": f"validate_translation raised {type(e).__name__}: {e}"}
-        rel = path.relative_to(replayers.root) if replayers.root else path
-        res = {"name": f"translation {rel.as_posix()}", "description": str(r.get("property", "")),
-               "kind": "translation", "expect": "holds",
-               "source": str(path), "language": language, "verdict": r.get("verdict"),
-               "counterexample": r.get("counterexample"), "seconds": r.get("seconds", time.perf_counter() - t0),
-               "rlimit": r.get("rlimit"), "replays": True}
-        for k in ("note", "smt2_sha256"):
-            if k in r:
-                res[k] = r[k]
-        cex = res["counterexample"]
-        if isinstance(cex, dict) and isinstance(cex.get("inputs"), dict):
-            res["replay"] = _replay_translation(tree, replayers, path, language, cex["inputs"])
-            res["replays"] = all(r.get("reproduces") for r in res["replay"].values())
-        res["as_expected"] = res["verdict"] == "proved"
-        out.append(res)
+        for what, check in (("act", validate_translation), ("path", validate_path_function)):
+            t0 = time.perf_counter()
+            try:
+                r = check(tree, path, language, budget_s=budget)
+            except TreegenError as e:
+                r = {"property": f"{path.name} {what} equals the tree", "verdict": "error", "note": str(e)}
+            rel = path.relative_to(replayers.root) if replayers.root else path
+            label = {"act": "act", "path": "explain" if language == "py" else "path"}[what]
+            res = {"name": f"translation {rel.as_posix()} {label}", "description": str(r.get("property", "")),
+                   "kind": "translation", "expect": "holds", "source": str(path), "language": language,
+                   "function": label, "verdict": r.get("verdict"), "counterexample": r.get("counterexample"),
+                   "seconds": r.get("seconds", time.perf_counter() - t0), "rlimit": r.get("rlimit"),
+                   "queries": r.get("queries", []), "replays": True}
+            for k in ("note", "smt2_sha256", "assumptions", "code_program"):
+                if k in r:
+                    res[k] = r[k]
+            cex = res["counterexample"]
+            if isinstance(cex, dict) and isinstance(cex.get("inputs"), dict):
+                res["replay"] = _replay_translation(tree, replayers, path, language, cex["inputs"], what)
+                res["replays"] = all(v.get("reproduces") for v in res["replay"].values())
+            res["as_expected"] = res["verdict"] == "proved"
+            out.append(res)
     return out
 
 
-def _replay_translation(tree, replayers: Replayers, path: Path, language: str, inputs: dict) -> dict:
-    """A translation counterexample replays when the exported code's action differs from the tree module's."""
+def _replay_translation(tree, replayers: Replayers, path: Path, language: str, inputs: dict, what: str) -> dict:
+    """A counterexample replays when the exported code's action (or reported path) differs from the tree module's."""
     state = [float(inputs[name]) for name in tree.inputs]
     action = float(tree.predict([state])[0])
+    if what == "path":
+        expected = [step["node"] for step in tree.decision_path(state)]
+        entry = replayers.replay_path(path, language, state, expected)
+        return {"tree": {"path": expected, "reproduces": True}, f"{language}:{path.name}": entry}
 
     def differs(_state, code_action):
         return not (code_action == action or (code_action != code_action and action != action))
@@ -198,7 +229,8 @@ def _fmt_state(tree, cex) -> str:
 
 
 def _lines(res: dict, tree) -> list[str]:
-    head = f"{_tag(res['as_expected'])} {res['verdict'].upper():8} {res['kind']:13} {res['name']}"
+    tag = "WARN" if res.get("verdict") == "vacuous" else _tag(res["as_expected"])
+    head = f"{tag} {res['verdict'].upper():8} {res['kind']:13} {res['name']}"
     if res.get("rlimit") is not None:
         head += f"  ({res.get('solver_seconds', res.get('seconds', 0)):.3f} s, rlimit {res['rlimit']})"
     if res.get("expect") == "refuted":
@@ -206,6 +238,8 @@ def _lines(res: dict, tree) -> list[str]:
     lines = [head]
     if res.get("note"):
         lines.append(f"       note: {res['note']}")
+    for w in res.get("warnings", []):
+        lines.append(f"       warning: {w}")
     thr = res.get("threshold")
     if thr:
         if thr.get("certified") is not None:
