@@ -280,6 +280,27 @@ def _run_report(a) -> int:
     return run_report(a, collect)
 
 
+# --- certify (issue 13: closed-loop certificates) -------------------------------------------------------------
+def _add_certify(sub) -> None:
+    p = sub.add_parser("certify", help="closed-loop certificates (invariant set, reachability) with MuJoCo "
+                       "falsification")
+    p.add_argument("tree", type=Path, nargs="?", default=None, help="tree file (leave out with --lqr)")
+    p.add_argument("--lqr", action="store_true", help="certify the plant's own LQR law instead (the reference)")
+    p.add_argument("--spec", type=Path, default=None,
+                   help="a certify TOML spec (default: the built-in one, verify/certify-default.toml)")
+    p.add_argument("--report", type=Path, default=None, help="write the JSON report here")
+    p.set_defaults(func=_run_certify)
+
+
+def _run_certify(a) -> int:
+    from treegen.certify import CertifyConfig, run_certify
+
+    if (a.tree is None) == (not a.lqr):
+        raise TreegenError("give a tree file or --lqr (exactly one)")
+    report = run_certify(CertifyConfig(spec=a.spec, tree=a.tree, report=a.report))
+    return 0 if all(c["ok"] for c in report["certificates"]) else 1
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with usage mistakes as one line (the usage is one `--help` away)."""
 
@@ -294,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"treegen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_teacher, _add_distill, _add_evaluate, _add_sweep, _add_pipeline, _add_explain,
-                _add_export, _add_verify, _add_cosim, _add_report):
+                _add_export, _add_verify, _add_cosim, _add_report, _add_certify):
         add(sub)
     return parser
 

@@ -1,0 +1,132 @@
+"""The plant as data for certificates: MuJoCo's linearisation, the LQR reference law, and the sampled disturbance set.
+
+The closed loop is x+ = A x + B u(x) + c + w. The linearisation error w(x) = mj_step(x, u(x)) - (A x + B u(x) + c)
+is MEASURED (dense sampling of the set, then local maximisation, times a safety factor), not proved: every
+certificate built on it is conditional on w(x) lying in the estimated W for all states of the set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from treegen.linear_model import LinearPlant, MujocoPlant, linearize
+
+
+@dataclass
+class Plant:
+    """The linear model with its MuJoCo source, stepped in batches."""
+
+    linear: LinearPlant
+    mujoco: MujocoPlant
+
+    @classmethod
+    def build(cls, eps: float = 1e-6) -> "Plant":
+        mj = MujocoPlant()
+        return cls(linearize(eps=eps, mj=mj), mj)
+
+    @property
+    def A(self) -> np.ndarray:
+        return self.linear.A
+
+    @property
+    def B(self) -> np.ndarray:
+        return self.linear.B
+
+    @property
+    def c(self) -> np.ndarray:
+        return self.linear.c
+
+    def linear_step(self, X, U) -> np.ndarray:
+        return self.linear.step(np.atleast_2d(X), np.asarray(U, dtype=np.float64).reshape(-1))
+
+    def mujoco_step(self, X, U) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        U = np.broadcast_to(np.asarray(U, dtype=np.float64).reshape(-1), (len(X),))
+        return np.array([self.mujoco.step(x, u) for x, u in zip(X, U)]).reshape(X.shape)
+
+    def errors(self, X, act) -> np.ndarray:
+        """w(x) = MuJoCo successor minus linear successor, under the controller's force, for each row of X."""
+        X = np.atleast_2d(X)
+        U = act(X)
+        return self.mujoco_step(X, U) - self.linear_step(X, U)
+
+
+def lqr(plant: Plant, q=(1.0, 10.0, 1.0, 1.0), r: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The discrete LQR gain K (u = -K x) and Riccati solution P of the linear model."""
+    A, B = plant.A, plant.B.reshape(4, 1)
+    Q, R = np.diag(np.asarray(q, dtype=np.float64)), np.array([[float(r)]])
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    P = (P + P.T) / 2
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).reshape(4)
+    return K, P
+
+
+@dataclass
+class ErrorEstimate:
+    """What sampling measured of w over a set, and the disturbance set W assumed from it."""
+
+    samples: int
+    refine_evaluations: int
+    safety_factor: float
+    max_abs: np.ndarray  # measured per coordinate
+    max_pnorm: float  # measured sqrt(w' P w), when P is given
+    worst_state: np.ndarray
+
+    @property
+    def box_half(self) -> np.ndarray:
+        """W as a box: |w_i| <= safety * measured max |w_i|."""
+        return self.safety_factor * self.max_abs
+
+    @property
+    def pnorm(self) -> float:
+        """W as a P-ball: sqrt(w' P w) <= safety * measured max."""
+        return self.safety_factor * self.max_pnorm
+
+    def to_dict(self) -> dict:
+        return {"samples": self.samples, "refine_evaluations": self.refine_evaluations,
+                "safety_factor": self.safety_factor, "measured_max_abs": self.max_abs.tolist(),
+                "box_half_width": self.box_half.tolist(), "measured_max_P_norm": self.max_pnorm,
+                "P_norm_bound": self.pnorm, "worst_state": self.worst_state.tolist()}
+
+
+def estimate_errors(plant: Plant, act, sample, to_state, dim: int, n: int, refine: int, safety: float,
+                    rng: np.random.Generator, P=None) -> ErrorEstimate:
+    """Sample w over a set, then push the worst samples further by Nelder-Mead inside the set.
+
+    sample(n, rng) -> parameters (n, dim); to_state(params (n, dim)) -> states inside the set (it clips/projects).
+    """
+    params = sample(n, rng)
+    X = to_state(params)
+    E = plant.errors(X, act)
+    Ph = None if P is None else np.real(scipy.linalg.sqrtm(P))
+
+    def measures(E):
+        m = [np.abs(E[:, i]) for i in range(4)]
+        if Ph is not None:
+            m.append(np.linalg.norm(E @ Ph.T, axis=1))
+        return np.array(m)  # (4 or 5, n)
+
+    meas = measures(E)
+    best = meas.max(axis=1)
+    evals = 0
+    per = max(1, refine // len(best)) if refine else 0
+    for j in range(len(best)):
+        if per == 0:
+            break
+        start = params[int(np.argmax(meas[j]))]
+
+        def neg(p, j=j):
+            e = plant.errors(to_state(p[None, :]), act)
+            return -float(measures(e)[j, 0])
+
+        res = scipy.optimize.minimize(neg, start, method="Nelder-Mead",
+                                      options={"maxfev": per, "xatol": 1e-9, "fatol": 1e-12})
+        evals += int(res.nfev)
+        best[j] = max(best[j], -float(res.fun))
+    worst = X[int(np.argmax(meas[-1] if Ph is not None else meas[3]))]
+    return ErrorEstimate(samples=n, refine_evaluations=evals, safety_factor=float(safety), max_abs=best[:4].copy(),
+                         max_pnorm=float(best[4]) if Ph is not None else float("nan"), worst_state=worst)

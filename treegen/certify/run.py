@@ -1,0 +1,300 @@
+"""`treegen certify`: closed-loop certificates of a tree (or the LQR reference law) on MuJoCo's linearised pendulum."""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from treegen import plant as plant_facts
+from treegen.certify.falsify import falsify
+from treegen.certify.invariant import (Ellipsoid, check_scale, containing_r, disturbance_pnorm, limits_r,
+                                       plant_limits)
+from treegen.certify.model import Plant, estimate_errors, lqr
+from treegen.certify.pieces import Controller, linear_controller, tree_controller
+from treegen.certify.reach import reach
+from treegen.certify.spec import RESET_BOX, Certificate, CertifySpec, load_spec
+from treegen.errors import TreegenError
+
+FORMAT = "treegen.certify"
+VERSION = 1
+SCHEMA = {
+    "certificates[]": "name, kind (invariant | reach), verdict, certified (bool: proved, conditional on the "
+                      "disturbance set, and not falsified), expect, ok, set, contains_reset_box, disturbance, "
+                      "seconds, falsification, proved, assumed; invariant: pieces, bisection, counterexample",
+    "plant": "the linear model x+ = A (x - x0) + B (u - u0) + x0 + c + w with its provenance",
+}
+ASSUMED = ("w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) stays in the disturbance set for every state of the set: "
+           "measured by sampling and local maximisation, times the safety factor, NOT proved")
+
+
+@dataclass
+class CertifyConfig:
+    spec: Path
+    tree: Path | None = None  # None: the plant's own LQR law (the checker's reference)
+    report: Path | None = None
+
+
+def _contains(lo, hi, box) -> bool:
+    return bool(np.all(lo <= box[0]) and np.all(box[1] <= hi))
+
+
+def _box_dict(lo, hi) -> dict:
+    return {n: [float(a), float(b)] for n, a, b in zip(plant_facts.OBS_NAMES, lo, hi)}
+
+
+def controller_for(cfg: CertifyConfig, plant: Plant) -> tuple[Controller, dict]:
+    if cfg.tree is None:
+        K, _ = lqr(plant)
+        ctrl = linear_controller(K, "lqr")
+        return ctrl, {"kind": "lqr", "description": ctrl.description, "q": [1.0, 10.0, 1.0, 1.0], "r": 1.0}
+    from treegen import tree as tree_mod
+
+    t = tree_mod.load(cfg.tree)
+    ctrl = tree_controller(t, str(cfg.tree))
+    return ctrl, {"kind": "tree", "path": str(cfg.tree), "sha256": t.sha256, "description": ctrl.description}
+
+
+def check_inputs(cfg: CertifyConfig) -> tuple[CertifySpec, object]:
+    """Everything a user can get wrong, before the long work: the spec, the tree, the report path."""
+    spec = load_spec(cfg.spec)
+    tree = None
+    if cfg.tree is not None:
+        from treegen import tree as tree_mod
+        from treegen.certify.pieces import check_inputs as check_tree
+
+        tree = tree_mod.load(cfg.tree)
+        check_tree(tree)
+    if cfg.report is not None:
+        parent = cfg.report.resolve().parent
+        if cfg.report.is_dir():
+            raise TreegenError(f"--report {cfg.report}: is a directory")
+        if not parent.is_dir():
+            raise TreegenError(f"--report {cfg.report}: folder {parent} does not exist")
+    return spec, tree
+
+
+def run_certify(cfg: CertifyConfig, emit=print) -> dict:
+    """Run every certificate of the spec; emit one line each; return (and write) the JSON report."""
+    spec, _ = check_inputs(cfg)
+    t0 = time.monotonic()
+    plant = Plant.build(eps=spec.eps)
+    ctrl, ctrl_meta = controller_for(cfg, plant)
+    results = []
+    for k, cert in enumerate(spec.certificates):
+        rng = np.random.default_rng([spec.seed, k])
+        res = (certify_invariant if cert.kind == "invariant" else certify_reach)(ctrl, plant, spec, cert, rng)
+        res["expect"] = cert.expect
+        outcome = "certified" if res["certified"] else ("refuted" if res["verdict"].startswith("refuted")
+                                                        else "unknown")
+        res["outcome"] = outcome
+        res["ok"] = cert.expect in ("any", outcome)
+        results.append(res)
+        emit(summary_line(res))
+    report = {"format": FORMAT, "version": VERSION, "schema": SCHEMA, "spec": str(cfg.spec),
+              "description": spec.description, "seed": spec.seed, "controller": ctrl_meta,
+              "plant": plant.linear.to_dict(), "certificates": results, "seconds": time.monotonic() - t0}
+    if cfg.report is not None:
+        from treegen.tree import atomic_write, canonical_json
+
+        atomic_write(cfg.report, canonical_json(_jsonable(report)))
+    return report
+
+
+def summary_line(res: dict) -> str:
+    f = res.get("falsification")
+    fs = (f"; falsification: {f['evaluations']} MuJoCo runs, worst score {f['worst_case']['score']:.3g}, "
+          f"{f['failures']} failures" if f else "")
+    exp = "" if res["ok"] else f"  [EXPECTED {res['expect'].upper()}]"
+    return (f"{res['name']}: {res['verdict']}{' (certified)' if res['certified'] else ''} - {res['set_summary']}, "
+            f"contains reset box: {'yes' if res['contains_reset_box'] else 'no'}, {res['seconds']:.2f} s{fs}{exp}")
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else str(v)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+# --- invariant ellipsoid -------------------------------------------------------------------------------------
+def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certificate, rng) -> dict:
+    t0 = time.monotonic()
+    deadline = t0 + cert.seconds
+    K, P = lqr(plant, cert.q, cert.r)
+    if cert.center == "fixed-point":
+        Acl = plant.A - np.outer(plant.B, K)
+        center = np.linalg.solve(np.eye(4) - Acl, plant.c)
+    else:
+        center = np.zeros(4)
+    E = Ellipsoid(center, P, 1.0)
+    r_lo = containing_r(E, *cert.contains)
+    r_hi = limits_r(E, plant_limits())
+    trace, checked = [], {}
+
+    def test(r):
+        Er = E.scaled(r)
+        est = estimate_errors(plant, ctrl.act, Er.sample, Er.to_state, 4, spec.samples, spec.refine_evaluations,
+                              spec.safety_factor, rng, P=P)
+        wnorm = est.pnorm + disturbance_pnorm(Er, spec.push)
+        verdict, info = check_scale(ctrl, Er, plant, wnorm, rng, cert.search_samples, deadline)
+        trace.append({"r": r, "verdict": verdict, "disturbance_P_norm": wnorm})
+        checked[r] = (verdict, info, est, wnorm)
+        return verdict
+
+    base = {"name": cert.name, "kind": "invariant", "description": cert.description,
+            "shape": f"sublevel set of the LQR Riccati P (Q = diag{list(cert.q)}, R = {cert.r}), centre "
+                     f"{cert.center}", "contains": _box_dict(*cert.contains),
+            "scale_range": {"r_holding_the_box": r_lo, "r_fitting_the_plant": r_hi}}
+    if r_lo > r_hi:
+        return {**base, "verdict": "refuted (no set of this shape holds the box and fits the plant)",
+                "certified": False, "set": E.scaled(r_hi).to_dict(), "set_summary": "none",
+                "contains_reset_box": False, "disturbance": None, "seconds": time.monotonic() - t0,
+                "falsification": None, "proved": "nothing", "assumed": ASSUMED}
+    best = None
+    if test(r_lo) == "proved":
+        best = r_lo
+        if test(r_hi) == "proved":
+            best = r_hi
+        else:
+            lo, hi = r_lo, r_hi
+            for _ in range(cert.bisection_steps):
+                if time.monotonic() > deadline:
+                    break
+                mid = float(np.sqrt(lo * hi))
+                if test(mid) == "proved":
+                    lo = best = mid
+                else:
+                    hi = mid
+    r_show = best if best is not None else r_lo
+    verdict, info, est, wnorm = checked[r_show]
+    Es = E.scaled(r_show)
+    out = {**base, "verdict": verdict, "set": Es.to_dict(),
+           "set_summary": "ellipsoid r = %.4g, |theta - %.3g| <= %.4g, |theta_dot - %.3g| <= %.4g" % (
+               r_show, Es.center[1], Es.half_widths()[1], Es.center[3], Es.half_widths()[3]),
+           "bisection": trace, "contains_reset_box": bool(Es.gauge(_vertices(*RESET_BOX)).max() <= 1.0),
+           "disturbance": {"kind": "P-ball: sqrt(w' P w) <= bound", "bound": wnorm,
+                           "linearisation_error": est.to_dict(), "external_push_box_half_width": spec.push.tolist(),
+                           "status": "estimated by sampling (not proved)"},
+           "pieces": [p.to_dict() for p in info.get("pieces", [])]}
+    if best is not None:
+        out["proved"] = (f"for every x in the set and every w with sqrt(w' P w) <= {wnorm:.4g}, the linear closed "
+                         f"loop's successor A x + B u(x) + c + w is in the set (u the controller's exact force; "
+                         f"each of {len(ctrl.pieces)} pieces proved by the bounds listed; floating-point linear algebra "
+                         f"and LPs with relative margin 1e-7)")
+    else:
+        out["proved"] = "nothing: the set is not invariant" if verdict == "refuted" else "nothing (unknown)"
+    out["assumed"] = ASSUMED
+    cex = info.get("counterexample")
+    if cex is not None:
+        out["counterexample"] = _replay_invariant(ctrl, plant, Es, *cex)
+    if best is None and cert.bisection_steps and time.monotonic() < deadline:
+        pass  # a set that fails at the smallest scale holding the box is the answer; larger ones are not searched
+    fal = None
+    if cert.falsify and spec.falsify_evaluations:
+        fal = falsify(plant, ctrl.act, lambda Z: Es.to_state(np.atleast_2d(Z) * Es.s), 4, Es.gauge, spec.push,
+                      spec.falsify_steps, spec.falsify_evaluations, spec.seed,
+                      deadline=time.monotonic() + cert.seconds).to_dict()
+    out["falsification"] = fal
+    out["certified"] = bool(best is not None and (fal is None or fal["failures"] == 0))
+    if best is not None and fal is not None and fal["failures"]:
+        out["verdict"] = "falsified by MuJoCo (a bug in the model or in W)"
+    out["seconds"] = time.monotonic() - t0
+    return out
+
+
+def _vertices(lo, hi) -> np.ndarray:
+    return np.array(list(itertools.product(*zip(lo, hi))))
+
+
+def _replay_invariant(ctrl: Controller, plant: Plant, E: Ellipsoid, x, w) -> dict:
+    u = float(ctrl.act(x[None, :])[0])
+    nominal = plant.linear_step(x, u)[0]
+    worst = nominal + w
+    mj = plant.mujoco_step(x, u)[0]
+    return {"state": x.tolist(), "force": u, "w": w.tolist(), "state_gauge": float(E.gauge(x)[0]),
+            "linear_successor": worst.tolist(), "linear_successor_gauge": float(E.gauge(worst)[0]),
+            "linear_successor_without_w": nominal.tolist(), "linear_successor_without_w_gauge":
+            float(E.gauge(nominal)[0]), "mujoco_successor": mj.tolist(), "mujoco_successor_gauge":
+            float(E.gauge(mj)[0]), "mujoco_leaves_the_set": bool(E.gauge(mj)[0] > 1),
+            "note": "gauge = sqrt((x - centre)' P (x - centre) / r); above 1 is outside the set"}
+
+
+# --- bounded-horizon reachability ------------------------------------------------------------------------------
+def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certificate, rng) -> dict:
+    t0 = time.monotonic()
+    lo, hi = cert.box
+    res = reach(ctrl, plant, lo, hi, cert.steps, plant_facts.THETA_LIMIT, spec.safety_factor,
+                max(50, spec.samples // 4), rng, max_sets=cert.max_sets, max_splits=cert.max_splits,
+                deadline=t0 + cert.seconds, extra_w=spec.push)
+    verdict = res.verdict
+    out = {"name": cert.name, "kind": "reach", "description": cert.description, "initial_box": _box_dict(lo, hi),
+           "steps": cert.steps, "reach": res.to_dict(), "contains_reset_box": _contains(lo, hi, RESET_BOX)}
+    if res.hull:
+        h = np.array(res.hull)
+        ext_lo, ext_hi = np.minimum(lo, h[:, :, 0].min(axis=0)), np.maximum(hi, h[:, :, 1].max(axis=0))
+    else:
+        ext_lo, ext_hi = lo, hi
+    out["set"] = {"kind": "reachable tube", "description": f"union of the zonotopes of steps 0..{res.steps_done}",
+                  "extent": _box_dict(ext_lo, ext_hi)}
+    out["set_summary"] = (f"{res.steps_done}/{cert.steps} steps, |theta| <= "
+                          f"{max(abs(v) for v in np.ravel(res.theta_bounds)) if res.theta_bounds else 0:.4g}")
+    out["disturbance"] = {"kind": "box per step", "status": "estimated by sampling each step's sets (not proved)",
+                          "safety_factor": spec.safety_factor, "external_push_box_half_width": spec.push.tolist(),
+                          "max_box_half_width": out["reach"]["max_disturbance_box_half_width"]}
+    if verdict != "proved":
+        cex = _nominal_violation(ctrl, plant, lo, hi, cert.steps, rng)
+        if cex is not None:
+            verdict = "refuted (the nominal linear model falls)"
+            out["counterexample"] = cex
+    out["verdict"] = verdict
+    out["proved"] = (f"for every initial state in the box and every w in the per-step boxes, |theta| <= "
+                     f"{plant_facts.THETA_LIMIT} for {cert.steps} steps of the linear closed loop"
+                     if verdict == "proved" else "nothing")
+    out["assumed"] = ASSUMED
+    fal = None
+    if cert.falsify and spec.falsify_evaluations:
+        fal = falsify(plant, ctrl.act, lambda p: lo + (np.clip(p, -1, 1) + 1) / 2 * (hi - lo), 4, None, spec.push,
+                      cert.steps, spec.falsify_evaluations, spec.seed,
+                      deadline=time.monotonic() + cert.seconds).to_dict()
+    out["falsification"] = fal
+    out["certified"] = bool(verdict == "proved" and (fal is None or fal["failures"] == 0))
+    if verdict == "proved" and fal is not None and fal["failures"]:
+        out["verdict"] = "falsified by MuJoCo (a bug in the model or in W)"
+    out["seconds"] = time.monotonic() - t0
+    return out
+
+
+def _nominal_violation(ctrl: Controller, plant: Plant, lo, hi, steps: int, rng, n: int = 2000):
+    """A start in the box whose nominal (w = 0) linear trajectory passes |theta| > limit, replayed in MuJoCo."""
+    X0 = rng.uniform(lo, hi, size=(n, 4))
+    X = X0.copy()
+    for k in range(steps):
+        X = plant.linear_step(X, ctrl.act(X))
+        bad = np.flatnonzero(np.abs(X[:, 1]) > plant_facts.THETA_LIMIT)
+        if len(bad):
+            x0 = X0[bad[0]]
+            y, fell_at = x0.copy(), None
+            for j in range(steps):
+                y = plant.mujoco_step(y, ctrl.act(y[None, :]))[0]
+                if abs(y[1]) > plant_facts.THETA_LIMIT:
+                    fell_at = j + 1
+                    break
+            return {"initial_state": x0.tolist(), "linear_model_falls_at_step": k + 1,
+                    "linear_state_then": X[bad[0]].tolist(), "mujoco_falls_at_step": fell_at,
+                    "mujoco_falls": fell_at is not None,
+                    "fraction_of_sampled_starts_falling_by_then": float(len(bad) / n)}
+    return None
