@@ -201,8 +201,8 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
     cex = info.get("counterexample")
     if cex is not None:
         out["counterexample"] = _replay_invariant(ctrl, plant, Es, *cex)
-    if best is None and cert.bisection_steps and time.monotonic() < deadline:
-        pass  # a set that fails at the smallest scale holding the box is the answer; larger ones are not searched
+    if best is None:  # the upright rest state, replayed with w = 0: where a constant leaf's push shows first
+        out["rest_state_replay"] = _replay_invariant(ctrl, plant, Es, np.zeros(4), np.zeros(4))
     fal = None
     if cert.falsify and spec.falsify_evaluations:
         fal = falsify(plant, ctrl.act, lambda Z: Es.to_state(np.atleast_2d(Z) * Es.s), 4, Es.gauge, spec.push,
