@@ -163,3 +163,28 @@ def test_shipped_certificates_not_falsified(tmp_path, args):
     for c in report["certificates"]:
         assert c["certified"], c["name"]
         assert c["falsification"]["failures"] == 0
+
+
+def test_lqr_as_a_one_leaf_affine_tree_matches_the_law():
+    """The same law through the tree file (tree v2, one affine leaf) and through --lqr: the same certificates."""
+    a = run_certify(CertifyConfig(spec=FAST, tree=DATA / "lqr-1leaf.json"), emit=lambda s: None)
+    b = run_certify(CertifyConfig(spec=FAST), emit=lambda s: None)
+    for ca, cb in zip(a["certificates"], b["certificates"]):
+        assert ca["verdict"] == cb["verdict"] and ca["certified"] == cb["certified"]
+    assert _cert(a, "invariant-ellipsoid")["set"]["r"] == pytest.approx(_cert(b, "invariant-ellipsoid")["set"]["r"],
+                                                                         rel=1e-6)
+
+
+def test_report_is_deterministic_but_for_timings(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text(FAST.read_text().replace("bisection_steps = 2", "bisection_steps = 1"))
+
+    def strip(obj):
+        if isinstance(obj, dict):
+            return {k: strip(v) for k, v in obj.items() if k != "seconds"}
+        return [strip(v) for v in obj] if isinstance(obj, list) else obj
+
+    for out in ("a.json", "b.json"):
+        run_certify(CertifyConfig(spec=spec, tree=AFFINE, report=tmp_path / out), emit=lambda s: None)
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert strip(a) == strip(b)

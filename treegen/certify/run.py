@@ -164,21 +164,28 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
                 "certified": False, "set": E.scaled(r_hi).to_dict(), "set_summary": "none",
                 "contains_reset_box": False, "disturbance": None, "seconds": time.monotonic() - t0,
                 "falsification": None, "proved": "nothing", "assumed": ASSUMED}
-    best = None
-    if test(r_lo) == "proved":
-        best = r_lo
-        if test(r_hi) == "proved":
-            best = r_hi
-        else:
-            lo, hi = r_lo, r_hi
-            for _ in range(cert.bisection_steps):
-                if time.monotonic() > deadline:
-                    break
-                mid = float(np.sqrt(lo * hi))
-                if test(mid) == "proved":
-                    lo = best = mid
-                else:
-                    hi = mid
+    # Invariance is not monotone in r (a small set cannot absorb W, a large one meets the nonlinearity), so scan a
+    # log grid from the smallest set holding the box upwards, then bisect past the last proved grid point.
+    grid = np.geomspace(r_lo, r_hi, max(2, cert.scale_grid)) if r_hi > r_lo else np.array([r_lo])
+    best, above = None, None
+    for r in grid:
+        if time.monotonic() > deadline:
+            break
+        if test(float(r)) == "proved":
+            best = float(r)
+        elif best is not None:
+            above = float(r)
+            break
+    if best is not None and above is not None:
+        lo, hi = best, above
+        for _ in range(cert.bisection_steps):
+            if time.monotonic() > deadline:
+                break
+            mid = float(np.sqrt(lo * hi))
+            if test(mid) == "proved":
+                lo = best = mid
+            else:
+                hi = mid
     r_show = best if best is not None else r_lo
     verdict, info, est, wnorm = checked[r_show]
     Es = E.scaled(r_show)
@@ -201,6 +208,11 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
     cex = info.get("counterexample")
     if cex is not None:
         out["counterexample"] = _replay_invariant(ctrl, plant, Es, *cex)
+    refuted_above = [r for r in sorted(checked) if best is not None and r > best and "counterexample" in checked[r][1]]
+    if refuted_above:  # why the set is not larger: the counterexample at the next scale tried
+        r2 = refuted_above[0]
+        out["next_scale_counterexample"] = {"r": r2, **_replay_invariant(ctrl, plant, E.scaled(r2),
+                                                                          *checked[r2][1]["counterexample"])}
     if best is None:  # the upright rest state, replayed with w = 0: where a constant leaf's push shows first
         out["rest_state_replay"] = _replay_invariant(ctrl, plant, Es, np.zeros(4), np.zeros(4))
     fal = None

@@ -24,7 +24,8 @@ _MODEL = {"safety_factor", "samples", "refine_evaluations", "eps"}
 _FALSIFY = {"evaluations", "steps"}
 _COMMON = {"name", "kind", "description", "seconds", "falsify", "expect"}
 EXPECT = ("certified", "refuted", "unknown", "any")
-_KEYS = {"invariant": _COMMON | {"shape", "q", "r", "center", "contains", "bisection_steps", "search_samples"},
+_KEYS = {"invariant": _COMMON | {"shape", "q", "r", "center", "contains", "bisection_steps", "search_samples",
+                                      "scale_grid"},
          "reach": _COMMON | {"box", "steps", "max_sets", "max_splits", "contains"}}
 
 
@@ -41,6 +42,7 @@ class Certificate:
     center: str = "fixed-point"
     contains: tuple = RESET_BOX  # the box the invariant set must hold
     bisection_steps: int = 8
+    scale_grid: int = 6  # log-spaced scales scanned before the bisection
     search_samples: int = 4000
     box: tuple = RESET_BOX  # reach: the initial box
     steps: int = 50
@@ -141,6 +143,7 @@ def load_spec(path: Path | str | None) -> CertifySpec:
             if cert.center not in ("fixed-point", "origin"):
                 fail(f"{where}: center", f"{cert.center!r} is not 'fixed-point' or 'origin'")
             cert.bisection_steps = _int(c, "bisection_steps", 8, 0, 60, where, fail)
+            cert.scale_grid = _int(c, "scale_grid", 6, 1, 1000, where, fail)
             cert.search_samples = _int(c, "search_samples", 4000, 10, 10**7, where, fail)
         else:
             cert.box = _box(c, "box", where, fail) if "box" in c else RESET_BOX
