@@ -105,13 +105,13 @@ def test_reach_tube_holds_sampled_trajectories(plant):
 
 def test_budget_gives_unknown_budget_not_a_hang(tmp_path):
     spec = tmp_path / "s.toml"
-    spec.write_text('[falsification]\nevaluations = 0\n[[certificate]]\nname = "r"\nkind = "reach"\nsteps = 1000\n'
-                    'seconds = 0.5\nexpect = "unknown"\n')
-    report = run_certify(CertifyConfig(spec=spec, tree=DEFAULT_TREE), emit=lambda s: None)
-    c = report["certificates"][0]
-    assert c["verdict"] in ("unknown (budget)",) or c["verdict"].startswith("refuted") or "over-approximation" in \
-        c["verdict"]
-    assert c["seconds"] < 30
+    spec.write_text('[falsification]\nevaluations = 0\n'
+                    '[[certificate]]\nname = "r"\nkind = "reach"\nsteps = 2000\nseconds = 0.5\nexpect = "unknown"\n'
+                    '[[certificate]]\nname = "i"\nkind = "invariant"\nseconds = 0.01\nexpect = "unknown"\n')
+    report = run_certify(CertifyConfig(spec=spec, tree=AFFINE), emit=lambda s: None)
+    r, i = report["certificates"]
+    assert r["verdict"] == "unknown (budget)" and r["seconds"] < 10 and r["ok"]
+    assert i["verdict"] == "unknown (budget)" and not i["certified"] and i["ok"]
 
 
 def test_default_spec_file_loads():

@@ -169,7 +169,7 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
     grid = np.geomspace(r_lo, r_hi, max(2, cert.scale_grid)) if r_hi > r_lo else np.array([r_lo])
     best, above = None, None
     for r in grid:
-        if time.monotonic() > deadline:
+        if checked and time.monotonic() > deadline:  # the smallest scale is always tried: it is the answer
             break
         if test(float(r)) == "proved":
             best = float(r)
