@@ -181,7 +181,7 @@ def test_report_is_deterministic_but_for_timings(tmp_path):
 
     def strip(obj):
         if isinstance(obj, dict):
-            return {k: strip(v) for k, v in obj.items() if k != "seconds"}
+            return {k: strip(v) for k, v in obj.items() if k not in ("seconds", "cpu_seconds")}
         return [strip(v) for v in obj] if isinstance(obj, list) else obj
 
     for out in ("a.json", "b.json"):

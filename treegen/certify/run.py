@@ -86,7 +86,9 @@ def run_certify(cfg: CertifyConfig, emit=print) -> dict:
     results = []
     for k, cert in enumerate(spec.certificates):
         rng = np.random.default_rng([spec.seed, k])
+        cpu0 = time.process_time()
         res = (certify_invariant if cert.kind == "invariant" else certify_reach)(ctrl, plant, spec, cert, rng)
+        res["cpu_seconds"] = time.process_time() - cpu0  # wall `seconds` swell on a loaded machine; CPU does not
         res["expect"] = cert.expect
         outcome = "certified" if res["certified"] else ("refuted" if res["verdict"].startswith("refuted")
                                                         else "unknown")
@@ -110,7 +112,8 @@ def summary_line(res: dict) -> str:
           f"{f['failures']} failures" if f else "")
     exp = "" if res["ok"] else f"  [EXPECTED {res['expect'].upper()}]"
     return (f"{res['name']}: {res['verdict']}{' (certified)' if res['certified'] else ''} - {res['set_summary']}, "
-            f"contains reset box: {'yes' if res['contains_reset_box'] else 'no'}, {res['seconds']:.2f} s{fs}{exp}")
+            f"contains reset box: {'yes' if res['contains_reset_box'] else 'no'}, {res['seconds']:.2f} s "
+            f"({res['cpu_seconds']:.2f} s CPU){fs}{exp}")
 
 
 def _jsonable(obj):
