@@ -87,6 +87,31 @@ def test_pieces_cover_every_leaf_and_reproduce_the_force():
             assert any(abs(p.k @ x + p.b - u) <= p.u_err + 1e-12 for p in ok)
 
 
+def test_pieces_cover_states_on_the_float32_split_bounds():
+    """A state whose feature lands exactly on float32_le_bound(t), or one float64 step past it, is in its leaf's piece."""
+    t = tree_mod.load(DEFAULT_TREE)
+    pieces = tree_pieces(t)
+    rng = np.random.default_rng(5)
+    checked = 0
+    for nd in t.nodes:
+        if nd.is_leaf:
+            continue
+        f = t.features[nd.feature]
+        bound = tree_mod.float32_le_bound(nd.threshold)
+        for v in (bound, np.nextafter(bound, np.inf), np.nextafter(bound, -np.inf)):
+            x = rng.uniform(-0.05, 0.05, size=4)
+            i, c = f.terms[-1]  # solve the last term so the float64 feature value is v (checked below)
+            x[i] = 0.0
+            rest = tree_mod.feature_values((f,), x[None, :])[0, 0]
+            x[i] = (v - rest) / c
+            if tree_mod.feature_values((f,), x[None, :])[0, 0] != v:
+                continue
+            leaf = int(t.apply(x[None, :])[0])
+            assert any(p.leaf == leaf and np.all(p.H @ x <= p.g) for p in pieces), (nd.id, v)
+            checked += 1
+    assert checked > 100
+
+
 def test_reach_tube_holds_sampled_trajectories(plant):
     K, _ = lqr(plant)
     ctrl = linear_controller(K)

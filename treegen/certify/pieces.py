@@ -132,12 +132,13 @@ class Controller:
     act: object  # callable (n, 4) -> (n,)
     leaves: int
     description: str = ""
+    leaf_of: object = None  # callable (n, 4) -> leaf ids, for a tree
 
 
 def tree_controller(tree: Tree, name: str) -> Controller:
     pieces = tree_pieces(tree)
     return Controller(name, pieces, tree.predict, len(tree.leaves),
-                      f"decision tree, {len(tree.leaves)} leaves, depth {tree.depth}")
+                      f"decision tree, {len(tree.leaves)} leaves, depth {tree.depth}", tree.apply)
 
 
 def linear_controller(K: np.ndarray, name: str = "lqr") -> Controller:

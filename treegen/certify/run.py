@@ -111,6 +111,8 @@ def summary_line(res: dict) -> str:
     fs = (f"; falsification: {f['evaluations']} MuJoCo runs, worst score {f['worst_case']['score']:.3g}, "
           f"{f['failures']} failures" if f else "")
     exp = "" if res["ok"] else f"  [EXPECTED {res['expect'].upper()}]"
+    if res.get("pieces_summary"):
+        fs = "; pieces: " + ", ".join(f"{n} {k}" for k, n in res["pieces_summary"].items()) + fs
     return (f"{res['name']}: {res['verdict']}{' (certified)' if res['certified'] else ''} - {res['set_summary']}, "
             f"contains reset box: {'yes' if res['contains_reset_box'] else 'no'}, {res['seconds']:.2f} s "
             f"({res['cpu_seconds']:.2f} s CPU){fs}{exp}")
@@ -192,6 +194,11 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
     r_show = best if best is not None else r_lo
     verdict, info, est, wnorm = checked[r_show]
     Es = E.scaled(r_show)
+    if "pieces" not in info:  # refuted by a counterexample: still say leaf by leaf which pieces are proved
+        from treegen.certify.invariant import prove_piece
+
+        info = {**info, "pieces": [prove_piece(pc, Es, plant, wnorm) for pc in ctrl.pieces
+                                   if time.monotonic() < deadline]}
     out = {**base, "verdict": verdict, "set": Es.to_dict(),
            "set_summary": "ellipsoid r = %.4g, |theta - %.3g| <= %.4g, |theta_dot - %.3g| <= %.4g" % (
                r_show, Es.center[1], Es.half_widths()[1], Es.center[3], Es.half_widths()[3]),
@@ -199,7 +206,8 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
            "disturbance": {"kind": "P-ball: sqrt(w' P w) <= bound", "bound": wnorm,
                            "linearisation_error": est.to_dict(), "external_push_box_half_width": spec.push.tolist(),
                            "status": "estimated by sampling (not proved)"},
-           "pieces": [p.to_dict() for p in info.get("pieces", [])]}
+           "pieces": [p.to_dict() for p in info.get("pieces", [])],
+           "pieces_summary": _count(p.status for p in info.get("pieces", []))}
     if best is not None:
         out["proved"] = (f"for every x in the set and every w with sqrt(w' P w) <= {wnorm:.4g}, the linear closed "
                          f"loop's successor A x + B u(x) + c + w is in the set (u the controller's exact force; "
@@ -231,16 +239,24 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
     return out
 
 
+def _count(items) -> dict:
+    out: dict = {}
+    for it in items:
+        out[it] = out.get(it, 0) + 1
+    return dict(sorted(out.items()))
+
+
 def _vertices(lo, hi) -> np.ndarray:
     return np.array(list(itertools.product(*zip(lo, hi))))
 
 
 def _replay_invariant(ctrl: Controller, plant: Plant, E: Ellipsoid, x, w) -> dict:
     u = float(ctrl.act(x[None, :])[0])
+    leaf = int(ctrl.leaf_of(x[None, :])[0]) if ctrl.leaf_of is not None else 0
     nominal = plant.linear_step(x, u)[0]
     worst = nominal + w
     mj = plant.mujoco_step(x, u)[0]
-    return {"state": x.tolist(), "force": u, "w": w.tolist(), "state_gauge": float(E.gauge(x)[0]),
+    return {"state": x.tolist(), "leaf": leaf, "force": u, "w": w.tolist(), "state_gauge": float(E.gauge(x)[0]),
             "linear_successor": worst.tolist(), "linear_successor_gauge": float(E.gauge(worst)[0]),
             "linear_successor_without_w": nominal.tolist(), "linear_successor_without_w_gauge":
             float(E.gauge(nominal)[0]), "mujoco_successor": mj.tolist(), "mujoco_successor_gauge":
