@@ -93,11 +93,11 @@ class ErrorEstimate:
                 "P_norm_bound": self.pnorm, "worst_state": self.worst_state.tolist()}
 
 
-def estimate_errors(plant: Plant, act, sample, to_state, dim: int, n: int, refine: int, safety: float,
+def estimate_errors(plant: Plant, act, sample, to_state, n: int, refine: int, safety: float,
                     rng: np.random.Generator, P=None) -> ErrorEstimate:
     """Sample w over a set, then push the worst samples further by Nelder-Mead inside the set.
 
-    sample(n, rng) -> parameters (n, dim); to_state(params (n, dim)) -> states inside the set (it clips/projects).
+    sample(n, rng) -> parameters (n, d); to_state(params (n, d)) -> states inside the set (it clips/projects).
     """
     params = sample(n, rng)
     X = to_state(params)

@@ -173,7 +173,7 @@ def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safet
             return np.vstack([z.sample(per, rng) for z in sets])[:n]
 
         n = per * len(sets)
-        est = estimate_errors(plant, ctrl.act, sample, lambda X: np.atleast_2d(X), 4, n, 0, safety, rng)
+        est = estimate_errors(plant, ctrl.act, sample, lambda X: np.atleast_2d(X), n, 0, safety, rng)
         wh = est.box_half + extra
         dist.append(wh.tolist())
         nxt: list[Zonotope] = []

@@ -152,7 +152,7 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
 
     def test(r):
         Er = E.scaled(r)
-        est = estimate_errors(plant, ctrl.act, Er.sample, Er.to_state, 4, spec.samples, spec.refine_evaluations,
+        est = estimate_errors(plant, ctrl.act, Er.sample, Er.to_state, spec.samples, spec.refine_evaluations,
                               spec.safety_factor, rng, P=P)
         wnorm = est.pnorm + disturbance_pnorm(Er, spec.push)
         verdict, info = check_scale(ctrl, Er, plant, wnorm, rng, cert.search_samples, deadline)
