@@ -168,11 +168,43 @@ def _run_explain(a) -> int:
     return 0
 
 
+# --- import (issue 14: a user's own scikit-learn tree) -----------------------------------------------------------
+def _add_import(sub) -> None:
+    p = sub.add_parser("import", help="read your own fitted scikit-learn tree (a skops file) into a tree file",
+                       description="Read a fitted DecisionTreeRegressor or DecisionTreeClassifier saved with "
+                       "skops.io.dump (never a pickle) into a treegen tree file. A classifier's output is its "
+                       "predicted class: the label itself when every label is a number, else the label's position "
+                       "in classes_ (listed in the tree file's provenance).")
+    p.add_argument("model", type=Path, help="the .skops file")
+    p.add_argument("--out", type=Path, required=True, help="the tree file to write")
+    p.add_argument("--inputs", default=None, metavar="A,B,C",
+                   help="the inputs' names in the model's column order (default: its feature_names_in_, else x0,x1,...)")
+    p.add_argument("--output", default="y", help="the output's name (default %(default)s)")
+    p.add_argument("--low", type=float, default=None, help="the output's lower bound (default: the smallest leaf)")
+    p.add_argument("--high", type=float, default=None, help="the output's upper bound (default: the largest leaf)")
+    p.set_defaults(func=_run_import)
+
+
+def _run_import(a) -> int:
+    from treegen.sklearn_reader import import_model
+
+    if (a.low is None) != (a.high is None):
+        raise TreegenError("give both --low and --high, or neither")
+    inputs = None if a.inputs is None else [n.strip() for n in a.inputs.split(",")]
+    bounds = None if a.low is None else (a.low, a.high)
+    tree = import_model(a.model, a.out, inputs=inputs, output=a.output, bounds=bounds)
+    print(f"{a.out}: {tree.provenance['source']} with {len(tree.inputs)} inputs {list(tree.inputs)}, "
+          f"{len(tree.leaves)} leaves, depth {tree.depth}, output {tree.action_name} in "
+          f"[{tree.action_low!r}, {tree.action_high!r}]")
+    return 0
+
+
 # --- export (issue: export) --------------------------------------------------------------------
 def _add_export(sub) -> None:
-    p = sub.add_parser("export", help="emit the tree as Python, C99 or an FMI 2.0 Co-Simulation FMU")
+    p = sub.add_parser("export", help="emit the tree as Python, C99 or an FMI 2.0 / 3.0 Co-Simulation FMU")
     p.add_argument("tree", type=Path)
-    p.add_argument("--format", choices=("py", "c", "fmu"), required=True)
+    p.add_argument("--format", choices=("py", "c", "fmu", "fmu3"), required=True,
+                   help="py, c, fmu (FMI 2.0 Co-Simulation) or fmu3 (FMI 3.0 Co-Simulation)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--name", default="treegen_controller", help="module name / C prefix / FMU modelIdentifier")
     p.set_defaults(func=_run_export)
@@ -203,8 +235,15 @@ def _add_verify(sub) -> None:
 def _run_verify(a) -> int:
     from treegen.verification import run_verify
 
+    from treegen import plant
+    from treegen import tree as tree_mod
+
     teacher_dir = a.teacher
-    if teacher_dir is None and not a.no_teacher:
+    plant_inputs = tuple(tree_mod.load(a.tree).inputs) == plant.OBS_NAMES  # the teacher reads the plant's observation
+    if a.teacher is not None and not a.no_teacher and not plant_inputs:
+        raise TreegenError(f"--teacher: the tree {a.tree} does not read the plant's inputs {list(plant.OBS_NAMES)}, "
+                           f"so no teacher can be sampled on it; drop --teacher")
+    if teacher_dir is None and not a.no_teacher and plant_inputs:  # an imported tree has no teacher
         shipped = Path(__file__).resolve().parent / "data" / "teacher"
         teacher_dir = shipped if (shipped / "actor.pt").is_file() else None
     act = None
@@ -294,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"treegen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_teacher, _add_distill, _add_evaluate, _add_sweep, _add_pipeline, _add_explain,
-                _add_export, _add_verify, _add_cosim, _add_report):
+                _add_import, _add_export, _add_verify, _add_cosim, _add_report):
         add(sub)
     return parser
 

@@ -1,15 +1,36 @@
-"""Read a fitted scikit-learn DecisionTreeRegressor into the tree file's form (the only reader of sklearn objects)."""
+"""Read fitted scikit-learn trees into the tree file's form: the one reader of scikit-learn objects.
+
+Two entry points: `tree_from_sklearn` (distillation's regressor on derived features) and `from_sklearn` (a user's own
+DecisionTreeRegressor or DecisionTreeClassifier on any number of inputs, from `treegen import`). Model files are
+read with skops only, never with pickle.
+
+A classifier's output is its predicted class, as `model.predict` gives it: when every class label is a finite
+number (int, float or bool) the output is that label as a float64; otherwise (strings, ...) the output is the
+label's position in `model.classes_` (0, 1, 2, ...) and the provenance lists the labels in that order.
+Ties between classes go to the first class in `classes_`, as numpy's argmax and scikit-learn's predict do.
+"""
 
 from __future__ import annotations
 
 import math
+import numbers
+import zipfile
+from pathlib import Path
 
 import numpy as np
 
 from treegen import plant
+from treegen.errors import TreegenError
 from treegen.tree import Feature, Node, Tree
 
 _F32_MAX = float(np.finfo(np.float32).max)
+# scikit-learn's node storage: skops calls it untrusted because scikit-learn indexes its arrays without bounds
+# checks. treegen never calls the loaded model; it copies the arrays and checks every index (and the shape)
+# itself, so this one type is safe to accept here. Anything else untrusted is refused.
+SKLEARN_NODE_STORAGE = "sklearn.tree._tree.Tree"
+SUPPORTED_MODELS = ("DecisionTreeRegressor", "DecisionTreeClassifier")
+PICKLE_SUFFIXES = (".pkl", ".pickle", ".joblib", ".sav", ".p")
+DEFAULT_OUTPUT = "y"
 
 
 def fold_threshold(t: float) -> float:
@@ -33,16 +54,167 @@ def tree_from_sklearn(model, features: list[Feature], provenance: dict | None = 
         raise ValueError(f"the model splits on {t.n_features} features, {len(features)} were given")
     if t.n_outputs != 1:
         raise ValueError("only single-output trees are supported")
+    name, low, high = action
+    return Tree(tuple(inputs), tuple(features), tuple(_nodes(t, [float(t.value[k, 0, 0]) for k in range(t.node_count)])),
+                name, float(low), float(high), dict(provenance or {}))
+
+
+def _nodes(t, leaf_values: list[float]) -> list[Node]:
+    """The tree file's nodes from scikit-learn's arrays, every index checked (the arrays may come from a file)."""
+    n = int(t.node_count)
     missing_left = getattr(t, "missing_go_to_left", None)
     nodes = []
-    for k in range(t.node_count):
+    for k in range(n):
         left, right = int(t.children_left[k]), int(t.children_right[k])
         samples = int(t.n_node_samples[k])
-        if left == -1:
-            nodes.append(Node(id=k, value=float(t.value[k, 0, 0]), samples=samples))
-        else:
-            nodes.append(Node(id=k, feature=int(t.feature[k]), threshold=fold_threshold(float(t.threshold[k])), left=left, right=right,
-                              missing_left=bool(missing_left[k]) if missing_left is not None else False,
-                              samples=samples))
-    name, low, high = action
-    return Tree(tuple(inputs), tuple(features), tuple(nodes), name, float(low), float(high), dict(provenance or {}))
+        if left == -1 and right == -1:
+            nodes.append(Node(id=k, value=leaf_values[k], samples=samples))
+            continue
+        feature = int(t.feature[k])
+        if not (0 < left < n and 0 < right < n and 0 <= feature < t.n_features):
+            raise TreegenError(f"the model's node {k} has children {left}, {right} or feature {feature} out of range "
+                               f"(a corrupt or hand-made model)")
+        nodes.append(Node(id=k, feature=feature, threshold=fold_threshold(float(t.threshold[k])), left=left,
+                          right=right, missing_left=bool(missing_left[k]) if missing_left is not None else False,
+                          samples=samples))
+    return nodes
+
+
+def load_skops(path) -> object:
+    """A fitted DecisionTreeRegressor/Classifier from a skops file, refusing pickles and untrusted types."""
+    import skops.io as sio
+
+    p = Path(path)
+    if not p.is_file():
+        raise TreegenError(f"model {p}: {'is a folder' if p.is_dir() else 'no such file'}")
+    if not zipfile.is_zipfile(p):
+        with open(p, "rb") as f:
+            head = f.read(2)
+        if head[:1] == b"\x80" or p.suffix.lower() in PICKLE_SUFFIXES:
+            raise TreegenError(f"model {p}: a pickle file; treegen never unpickles (it can run any code): "
+                               f"save the model with skops.io.dump(model, 'model.skops')")
+        raise TreegenError(f"model {p}: not a skops file (a zip archive written by skops.io.dump)")
+    try:
+        untrusted = sio.get_untrusted_types(file=p)
+    except Exception as e:
+        raise TreegenError(f"model {p}: unreadable skops file ({_first_line(e)})") from None
+    refused = sorted(set(untrusted) - {SKLEARN_NODE_STORAGE})
+    if refused:
+        raise TreegenError(f"model {p}: holds types skops does not trust and treegen will not load: {refused}")
+    try:
+        model = sio.load(p, trusted=[SKLEARN_NODE_STORAGE] if untrusted else None)
+    except Exception as e:
+        raise TreegenError(f"model {p}: skops cannot load it ({_first_line(e)})") from None
+    _check_model(model, f"model {p}")
+    return model
+
+
+def _check_model(model, what: str) -> None:
+    from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
+
+    if type(model) not in (DecisionTreeRegressor, DecisionTreeClassifier):
+        raise TreegenError(f"{what}: a {type(model).__name__}; treegen imports a fitted "
+                           f"{' or '.join(SUPPORTED_MODELS)}")
+    if not hasattr(model, "tree_"):
+        raise TreegenError(f"{what}: the {type(model).__name__} is not fitted")
+    if model.tree_.n_outputs != 1:
+        raise TreegenError(f"{what}: {model.tree_.n_outputs} outputs; treegen imports single-output trees")
+
+
+def default_inputs(model) -> list[str]:
+    """The model's own feature names (feature_names_in_), else x0, x1, ... as scikit-learn names them."""
+    names = getattr(model, "feature_names_in_", None)
+    if names is not None:
+        return [str(n) for n in names]
+    return [f"x{i}" for i in range(int(model.n_features_in_))]
+
+
+def class_outputs(model) -> tuple[list[float], dict]:
+    """Each class's output value, and how labels map to outputs (for the provenance)."""
+    labels = list(model.classes_.tolist())
+    numeric = all(isinstance(v, numbers.Real) and math.isfinite(float(v)) for v in labels)
+    if numeric:
+        return [float(v) for v in labels], {"output": "the class label", "classes": labels}
+    return [float(i) for i in range(len(labels))], {"output": "the class's position in classes",
+                                                     "classes": [str(v) for v in labels]}
+
+
+def from_sklearn(model, inputs=None, output: str = DEFAULT_OUTPUT, bounds=None, source: str = "the model") -> Tree:
+    """A user's fitted DecisionTreeRegressor or DecisionTreeClassifier as a Tree on its own inputs.
+
+    inputs: one name per model input (default: feature_names_in_ or x0, x1, ...); output: the output's name;
+    bounds: (low, high) of the output (default: the smallest and largest value the tree can give).
+    """
+    from treegen.export.formatting import identifier
+
+    _check_model(model, source)
+    t = model.tree_
+    names = default_inputs(model) if inputs is None else [str(n) for n in inputs]
+    if len(names) != t.n_features:
+        raise TreegenError(f"{source} has {t.n_features} inputs, {len(names)} names were given: {names}")
+    for i, n in enumerate(names):
+        identifier(n, f"input name {i}")
+    identifier(output, "output name")
+    if len(set(names)) != len(names):
+        raise TreegenError(f"input names must be distinct, got {names}")
+    if output in names:
+        raise TreegenError(f"the output name {output!r} is also an input name")
+
+    kind = type(model).__name__
+    if kind == "DecisionTreeClassifier":
+        outputs, mapping = class_outputs(model)
+        # argmax takes the first of tied classes, as DecisionTreeClassifier.predict does
+        leaf_values = [outputs[int(np.argmax(t.value[k, 0, :]))] for k in range(t.node_count)]
+        reachable = outputs
+    else:
+        mapping = {"output": "the regressor's prediction"}
+        leaf_values = [float(t.value[k, 0, 0]) for k in range(t.node_count)]
+        reachable = None
+    nodes = _nodes(t, leaf_values)
+    leaf_outputs = [nd.value for nd in nodes if nd.is_leaf]
+    if not all(math.isfinite(v) for v in leaf_outputs):
+        raise TreegenError(f"{source} has a non-finite leaf value")
+    low, high = _bounds(bounds, reachable or leaf_outputs, leaf_outputs)
+    provenance = {"source": f"scikit-learn {kind}", "imported_from": source, **mapping}
+    features = tuple(Feature(n, ((i, 1.0),)) for i, n in enumerate(names))
+    return Tree(tuple(names), features, tuple(nodes), output, low, high, provenance)
+
+
+def _bounds(bounds, reachable: list[float], leaf_outputs: list[float]) -> tuple[float, float]:
+    if bounds is None:
+        low, high = min(reachable), max(reachable)
+        if not low < high:
+            raise TreegenError(f"every leaf gives {low!r}: give the output's bounds (--low and --high)")
+        return low, high
+    low, high = (float(b) for b in bounds)
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise TreegenError(f"output bounds --low {low!r} --high {high!r}: need finite numbers with low < high")
+    outside = [v for v in leaf_outputs if not low <= v <= high]
+    if outside:
+        raise TreegenError(f"output bounds [{low!r}, {high!r}] leave out leaf values such as {outside[0]!r}; "
+                           f"the tree gives values in [{min(leaf_outputs)!r}, {max(leaf_outputs)!r}]")
+    return low, high
+
+
+def import_model(model_path, out, inputs=None, output: str = DEFAULT_OUTPUT, bounds=None) -> Tree:
+    """`treegen import`: the skops file at model_path as a tree file at out (written atomically)."""
+    from treegen import tree as tree_mod
+
+    out = Path(out)
+    if out.is_dir():
+        raise TreegenError(f"--out {out}: is a folder; give the tree file's path")
+    if not out.parent.is_dir():
+        raise TreegenError(f"--out {out}: the folder {out.parent} does not exist")
+    model = load_skops(model_path)
+    tree = from_sklearn(model, inputs=inputs, output=output, bounds=bounds, source=f"model {Path(model_path).name}")
+    tree = tree_mod.loads(tree.to_bytes(), source=str(out))  # the tree file's own checks, before anything is written
+    try:
+        tree_mod.save(tree, out)
+    except OSError as e:
+        raise TreegenError(f"--out {out}: cannot write ({e.strerror or e})") from None
+    return tree
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
