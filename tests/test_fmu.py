@@ -188,7 +188,9 @@ class Raw:
             "fmi2GetReal": ([v, v, sz, v], i), "fmi2SetReal": ([v, v, sz, v], i),
             "fmi2GetInteger": ([v, v, sz, v], i), "fmi2SetBoolean": ([v, v, sz, v], i),
             "fmi2DoStep": ([v, d, d, i], i), "fmi2GetFMUstate": ([v, v], i), "fmi2CancelStep": ([v], i),
-            "fmi2GetBooleanStatus": ([v, i, v], i), "fmi2SetDebugLogging": ([v, i, sz, v], i),
+            "fmi2GetBooleanStatus": ([v, i, v], i), "fmi2GetRealStatus": ([v, i, v], i),
+            "fmi2GetStatus": ([v, i, v], i), "fmi2GetIntegerStatus": ([v, i, v], i),
+            "fmi2GetStringStatus": ([v, i, v], i), "fmi2SetDebugLogging": ([v, i, sz, v], i),
             "fmi2GetVersion": ([], p), "fmi2GetTypesPlatform": ([], p),
         }
         for name, (args, res) in sig.items():
@@ -273,7 +275,7 @@ def test_calls_on_a_null_instance_return_error(raw):
 
 @pytest.mark.parametrize("sequence", ["step_before_init", "exit_without_enter", "negative_step", "nan_step",
                                       "terminate_twice", "step_after_terminate", "fmu_state", "cancel",
-                                      "status", "integer", "null_vr", "setup_after_init", "bad_log_category"])
+                                      "wrong_time", "integer", "null_vr", "setup_after_init", "bad_log_category"])
 def test_illegal_sequences_get_fmi2error_and_a_message(raw, sequence):
     lib = raw.lib
     c = raw.instantiate() if sequence in ("step_before_init", "exit_without_enter") else raw.ready()
@@ -297,9 +299,10 @@ def test_illegal_sequences_get_fmi2error_and_a_message(raw, sequence):
         status = lib.fmi2GetFMUstate(c, ctypes.byref(state))
     elif sequence == "cancel":
         status = lib.fmi2CancelStep(c)
-    elif sequence == "status":
-        value = ctypes.c_int()
-        status = lib.fmi2GetBooleanStatus(c, 3, ctypes.byref(value))
+    elif sequence == "wrong_time":
+        assert lib.fmi2DoStep(c, 0.0, 0.04, 1) == OK
+        status = lib.fmi2DoStep(c, 0.08, 0.04, 1)  # the instance is at 0.04: a skipped step is refused
+        assert "currentCommunicationPoint" in raw.last_error()
     elif sequence == "integer":
         assert lib.fmi2GetInteger(c, None, 0, None) == OK  # an empty request is fine
         value = ctypes.c_int()
@@ -320,6 +323,41 @@ def test_illegal_sequences_get_fmi2error_and_a_message(raw, sequence):
     assert lib.fmi2EnterInitializationMode(c) == OK and lib.fmi2ExitInitializationMode(c) == OK
     assert lib.fmi2DoStep(c, 0.0, 0.04, 1) == OK
     lib.fmi2FreeInstance(c)
+
+
+DISCARD = 2
+FMI2_STATUS_KINDS = {"fmi2DoStepStatus": 0, "fmi2PendingStatus": 1, "fmi2LastSuccessfulTime": 2, "fmi2Terminated": 3}
+
+
+@pytest.mark.parametrize("function, kind, value_type", [
+    ("fmi2GetBooleanStatus", "fmi2Terminated", ctypes.c_int), ("fmi2GetRealStatus", "fmi2LastSuccessfulTime", ctypes.c_double),
+    ("fmi2GetStatus", "fmi2DoStepStatus", ctypes.c_int), ("fmi2GetIntegerStatus", "fmi2LastSuccessfulTime", ctypes.c_int),
+    ("fmi2GetStringStatus", "fmi2PendingStatus", ctypes.c_char_p)])
+def test_status_functions_answer_discard_and_the_instance_stays_usable(raw, built, function, kind, value_type):
+    """FMI 2.0: a status the slave cannot give is fmi2Discard; a step never pends or fails, so there is none."""
+    lib, tree = raw.lib, built["tree"]
+    c = raw.ready()
+    assert lib.fmi2DoStep(c, 0.0, 0.04, 1) == OK
+    value = value_type()
+    count = len(raw.messages)
+    assert getattr(lib, function)(c, FMI2_STATUS_KINDS[kind], ctypes.byref(value)) == DISCARD
+    assert len(raw.messages) == count  # no error logged
+    s = [0.1, -0.05, 0.2, 0.4]
+    assert raw.set(c, [1, 2, 3, 4], s) == OK and raw.get(c, [0]) == (OK, [tree.predict([s])[0]])
+    assert lib.fmi2DoStep(c, 0.04, 0.04, 1) == OK
+    assert lib.fmi2Terminate(c) == OK
+    assert getattr(lib, function)(c, FMI2_STATUS_KINDS[kind], ctypes.byref(value)) == DISCARD
+    lib.fmi2FreeInstance(c)
+
+
+def test_units_and_default_experiment(built):
+    root = ET.parse(built["dir"] / "modelDescription.xml").getroot()
+    units = {u.get("name"): u.find("BaseUnit").attrib for u in root.find("UnitDefinitions")}
+    assert units == {"m": {"m": "1"}, "rad": {"rad": "1"}, "m/s": {"m": "1", "s": "-1"},
+                     "rad/s": {"rad": "1", "s": "-1"}, "N": {"kg": "1", "m": "1", "s": "-2"}}
+    assert root.find("DefaultExperiment").get("stepSize") == "0.04"
+    got = {v.get("name"): v.find("Real").get("unit") for v in root.find("ModelVariables")}
+    assert got == {"force": "N", "x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s"}
 
 
 def test_instances_in_one_process_are_independent(raw, built):

@@ -6,7 +6,9 @@ import numpy as np
 
 ENV_ID = "InvertedPendulum-v5"
 OBS_NAMES = ("x", "theta", "x_dot", "theta_dot")
+OBS_UNITS = ("m", "rad", "m/s", "rad/s")
 ACTION_NAME = "force"
+ACTION_UNIT = "N"
 ACTION_LOW = -3.0
 ACTION_HIGH = 3.0
 CONTROL_PERIOD = 0.04  # s: frame_skip 2 x timestep 0.02

@@ -1,6 +1,6 @@
-"""Export a tree file as Python, C99 or an FMI 2.0 Co-Simulation FMU; the exporters read only the tree file.
+"""Export a tree file as Python, C99 or an FMI 2.0 / 3.0 Co-Simulation FMU; the exporters read only the tree file.
 
-`export(tree_path, fmt, out_dir, name)` writes  py: <name>.py   c: <name>.c, <name>.h   fmu: <name>.fmu
+`export(tree_path, fmt, out_dir, name)` writes  py: <name>.py   c: <name>.c, <name>.h   fmu, fmu3: <name>.fmu
 Everything is rendered (and the FMU compiled) before anything is written; each file is written atomically.
 """
 
@@ -11,7 +11,7 @@ from pathlib import Path
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 
-FORMATS = ("py", "c", "fmu")
+FORMATS = ("py", "c", "fmu", "fmu3")
 DEFAULT_NAME = "treegen_controller"
 
 
@@ -26,7 +26,7 @@ def render(tree: tree_mod.Tree, fmt: str, name: str = DEFAULT_NAME, source: str 
         return {k: v.encode() for k, v in python.render(context).items()}
     if fmt == "c":
         return {k: v.encode() for k, v in c.render(context).items()}
-    return {f"{name}.fmu": fmu.build(context)}
+    return {f"{name}.fmu": fmu.build(context, fmu.FMI3 if fmt == "fmu3" else fmu.FMI2)}
 
 
 def export(tree_path, fmt: str, out_dir, name: str = DEFAULT_NAME) -> list[Path]:

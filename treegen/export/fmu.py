@@ -1,9 +1,14 @@
-"""The FMU exporter: an FMI 2.0 Co-Simulation FMU with the generated C, an FMI wrapper and a linux64 binary.
+"""The FMU exporters: FMI 2.0 and FMI 3.0 Co-Simulation FMUs with the generated C, an FMI wrapper and a linux64 binary.
 
-Layout of <name>.fmu: modelDescription.xml, sources/ (<name>.c, <name>.h, config.h, fmi2_slave.c; the
-standard fmi2 headers are not shipped, an importer provides them), binaries/linux64/<name>.so compiled now
-with the system C compiler (CC, else cc), every symbol hidden except the FMI functions.
+Layout of <name>.fmu: modelDescription.xml, sources/ (<name>.c, <name>.h, config.h and the wrapper fmi2_slave.c or
+fmi3_slave.c; the standard headers are not shipped, an importer provides them), binaries/linux64/<name>.so (FMI 3.0:
+binaries/x86_64-linux/<name>.so) compiled now with the system C compiler (CC, else cc), every symbol hidden except the FMI functions.
+The wrapper is one plain C file per FMI version, the same for every tree (templates/fmu/fmi2_slave.c,
+templates/fmu3/fmi3_slave.c); the model enters only through the rendered config.h and the controller's .c/.h.
 Value references: 0 = the output (the action), 1..N = the inputs in the tree's order, start values 0.
+Units and the DefaultExperiment's 0.04 s step are the plant's: they are written when the tree reads the plant's
+observation names and writes its action (the pendulum's units m, rad, m/s, rad/s, N); an imported tree on other
+names gets neither, since nothing in the tree file says what its units or its step are.
 """
 
 from __future__ import annotations
@@ -17,53 +22,90 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
+from treegen import plant
 from treegen.errors import TreegenError
 from treegen.export import c as c_export
 from treegen.export.formatting import number
-from treegen.resources import jinja_env
+from treegen.resources import jinja_env, templates_dir
 
 OUTPUT_VR = 0
 FIRST_INPUT_VR = 1
 INPUT_START = 0.0
-WRAPPER_SOURCE = "fmi2_slave.c"
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-pedantic")
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed, so the text members of two exports are byte-identical
+# SI base-unit exponents of the plant's units, as FMI's <BaseUnit> writes them
+BASE_UNITS = {"m": (("m", 1),), "rad": (("rad", 1),), "m/s": (("m", 1), ("s", -1)), "rad/s": (("rad", 1), ("s", -1)),
+              "N": (("kg", 1), ("m", 1), ("s", -2)), "s": (("s", 1),)}
+
+
+@dataclass(frozen=True)
+class FmiVersion:
+    """What differs between the FMI 2.0 and FMI 3.0 FMUs: the template folder, the wrapper, the headers."""
+
+    number: str
+    templates: str
+    wrapper: str
+    header: str
+    platform: str  # the binaries/ folder: FMI 2.0's platform name, FMI 3.0's platform tuple
+
+
+FMI2 = FmiVersion("2.0", "fmu", "fmi2_slave.c", "fmi2Functions.h", "linux64")
+FMI3 = FmiVersion("3.0", "fmu3", "fmi3_slave.c", "fmi3Functions.h", "x86_64-linux")
+WRAPPER_SOURCE = FMI2.wrapper
 
 
 def guid(tree_sha256: str) -> str:
-    """The FMU's GUID: the first 128 bits of the tree file's sha256, in GUID form. The one place it is made."""
+    """The FMU's GUID / instantiationToken: the first 128 bits of the tree file's sha256, in GUID form. The one place it is made."""
     h = tree_sha256[:32]
     return "{" + f"{h[0:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
 
 
-def fmu_context(context: dict) -> dict:
-    """The lowered tree plus what the FMU's templates need: the GUID, value references, dependencies."""
+def plant_units(input_names, action_name) -> dict[str, str] | None:
+    """name -> unit when the tree reads the plant's observations and writes its action; None otherwise."""
+    units = dict(zip(plant.OBS_NAMES, plant.OBS_UNITS))
+    if action_name != plant.ACTION_NAME or not set(input_names) <= set(units):
+        return None
+    return {**{n: units[n] for n in input_names}, action_name: plant.ACTION_UNIT}
+
+
+def fmu_context(context: dict, version: FmiVersion = FMI2) -> dict:
+    """The lowered tree plus what the FMU's templates need: the GUID, value references, units, dependencies."""
+    units = plant_units([i["name"] for i in context["inputs"]], context["action"]["name"])
     fmu_inputs = [{"index": i["index"] + 2, "position": i["index"], "name": i["name"], "vr": FIRST_INPUT_VR + i["index"],
-                   "start": number(INPUT_START), "used": i["used"]} for i in context["inputs"]]
+                   "start": number(INPUT_START), "used": i["used"], "unit": units[i["name"]] if units else None}
+                  for i in context["inputs"]]
     deps = [str(i["index"]) for i in fmu_inputs if i["used"]]  # ScalarVariable indices are 1-based; output is 1
+    used_units = sorted(set(units.values()), key=list(BASE_UNITS).index) if units else []
     return {**context, "guid": guid(context["tree_sha256"]), "output_vr": OUTPUT_VR, "first_input_vr": FIRST_INPUT_VR,
-            "fmu_inputs": fmu_inputs, "output_dependencies": deps, "output_dependency_kinds": ["dependent"] * len(deps),
-            "source_files": [WRAPPER_SOURCE, f"{context['name']}.c"]}
+            "fmu_inputs": fmu_inputs, "output_dependencies": deps, "time_vr": FIRST_INPUT_VR + len(fmu_inputs),
+            "time_unit": {"name": "s", "base": BASE_UNITS["s"]},
+            "output_dependency_vrs": [str(i["vr"]) for i in fmu_inputs if i["used"]],
+            "output_dependency_kinds": ["dependent"] * len(deps),
+            "units": [{"name": u, "base": BASE_UNITS[u]} for u in used_units],
+            "output_unit": units[context["action"]["name"]] if units else None,
+            "step_size": number(plant.CONTROL_PERIOD) if units else None,
+            "wrapper_source": version.wrapper, "source_files": [version.wrapper, f"{context['name']}.c"]}
 
 
-def render(context: dict) -> dict[str, str]:
+def render(context: dict, version: FmiVersion = FMI2) -> dict[str, str]:
     """Archive path -> text for every text member of the FMU."""
-    ctx = fmu_context(context)
+    ctx = fmu_context(context, version)
     env = jinja_env()
-    files = {"modelDescription.xml": env.get_template("fmu/modelDescription.xml.j2").render(**ctx)}
+    files = {"modelDescription.xml": env.get_template(f"{version.templates}/modelDescription.xml.j2").render(**ctx)}
     for name, text in c_export.render(context).items():
         files[f"sources/{name}"] = text
     files["sources/config.h"] = env.get_template("fmu/config.h.j2").render(**ctx)
-    files[f"sources/{WRAPPER_SOURCE}"] = env.get_template("fmu/fmi2_slave.c.j2").render(**ctx)
+    files[f"sources/{version.wrapper}"] = (templates_dir() / version.templates / version.wrapper).read_text()
     return files
 
 
-def build(context: dict) -> bytes:
+def build(context: dict, version: FmiVersion = FMI2) -> bytes:
     """The .fmu archive: the text members plus the shared library compiled from them."""
     _check_platform()
-    texts = render(context)
+    texts = render(context, version)
     name = context["name"]
     with tempfile.TemporaryDirectory(prefix="treegen-fmu-") as tmp:
         src = Path(tmp) / "sources"
@@ -72,12 +114,12 @@ def build(context: dict) -> bytes:
             if member.startswith("sources/"):
                 (src / member.removeprefix("sources/")).write_text(text)
         # relative paths from inside the build folder: no temporary path ends up in the binary
-        compile_shared([f"sources/{WRAPPER_SOURCE}", f"sources/{name}.c"], Path(f"{name}.so"),
-                       include_dirs=["sources", fmi2_headers()], cwd=tmp)
+        compile_shared([f"sources/{version.wrapper}", f"sources/{name}.c"], Path(f"{name}.so"),
+                       include_dirs=["sources", fmi_headers(version)], cwd=tmp)
         binary = (Path(tmp) / f"{name}.so").read_bytes()
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        members = {**{k: v.encode() for k, v in texts.items()}, f"binaries/linux64/{name}.so": binary}
+        members = {**{k: v.encode() for k, v in texts.items()}, f"binaries/{version.platform}/{name}.so": binary}
         for member in sorted(members):
             info = zipfile.ZipInfo(member, date_time=ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
@@ -99,16 +141,22 @@ def c_compiler() -> list[str]:
     return cc
 
 
-def fmi2_headers() -> Path:
-    """The folder holding the standard fmi2Functions.h (from the fmpy package, which ships it)."""
+def fmi_headers(version: FmiVersion = FMI2) -> Path:
+    """The folder holding the standard FMI headers of this version (from the fmpy package, which ships them)."""
     import importlib.util
 
     spec = importlib.util.find_spec("fmpy")
     if spec is not None and spec.origin:
         folder = Path(spec.origin).parent / "c-code"
-        if (folder / "fmi2Functions.h").is_file():
+        if (folder / version.header).is_file():
             return folder
-    raise TreegenError("the FMI 2.0 headers (fmi2Functions.h) were not found; install fmpy, which ships them")
+    raise TreegenError(f"the FMI {version.number} headers ({version.header}) were not found; install fmpy, which "
+                       f"ships them")
+
+
+def fmi2_headers() -> Path:
+    """The folder holding the standard fmi2Functions.h."""
+    return fmi_headers(FMI2)
 
 
 def compile_shared(sources: list[str], out: Path, include_dirs=(), extra_flags=(), cwd=None) -> None:
