@@ -109,6 +109,9 @@ def main(argv=None) -> int:
     reference = [loop.run(cosim.tree_policy(tree), i) for i in range(a.episodes)]
     recorded = [list(ep.act[: ep.length]) for ep in reference]
     fmu = cosim.FmuController(fmu_path, tree.inputs, tree.action_name)
+    fmu_public = cosim.FmuController(fmu_path, tree.inputs, tree.action_name, fast=False)
+    fmu3_path = next(q for q in export(a.tree, "fmu3", tmp / "fmu3", name="treegen_controller") if q.suffix == ".fmu")
+    fmu3 = cosim.FmuController(fmu3_path, tree.inputs, tree.action_name)
     api_reset, api_act, api_close = fmpy_api_policy(fmu_path, tree)
     log_reset, log_act, log_close = fmpy_api_policy(fmu_path, tree, call_logger=lambda message: None)
     rows = {
@@ -116,6 +119,8 @@ def main(argv=None) -> int:
         "python act": (lambda i: python_act, None),
         "Tree.predict": (lambda i: cosim.tree_policy(tree), None),
         "FMU (cosim)": (lambda i: fmu.act, fmu.reset),
+        "FMU public API": (lambda i: fmu_public.act, fmu_public.reset),
+        "FMU 3.0 (cosim)": (lambda i: fmu3.act, fmu3.reset),
         "FMU fmpy API": (lambda i: api_act, api_reset),
         "FMU call logger": (lambda i: log_act, log_reset),
     }
@@ -133,7 +138,8 @@ def main(argv=None) -> int:
     per_call = {}
     for _ in range(a.repeats):
         for name, act, reset in (("python act", python_act, None), ("Tree.predict", cosim.tree_policy(tree), None),
-                                 ("FMU (cosim)", fmu.act, fmu.reset), ("FMU fmpy API", api_act, api_reset),
+                                 ("FMU (cosim)", fmu.act, fmu.reset), ("FMU public API", fmu_public.act, fmu_public.reset),
+                                 ("FMU 3.0 (cosim)", fmu3.act, fmu3.reset), ("FMU fmpy API", api_act, api_reset),
                                  ("FMU call logger", log_act, log_reset)):
             if reset is not None:
                 reset()
@@ -142,6 +148,8 @@ def main(argv=None) -> int:
                 act(s)
             per_call[name] = min(per_call.get(name, float("inf")), (time.process_time() - t0) / len(visited))
     fmu.close()
+    fmu_public.close()
+    fmu3.close()
     api_close()
     log_close()
 

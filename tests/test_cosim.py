@@ -281,3 +281,97 @@ def test_an_fmi_error_status_is_reported_with_the_fmus_own_words(sample_fmu, sam
             fmu.act(np.zeros(4))
     with pytest.raises(cosim.FmuError, match="act\\(\\) after close\\(\\)"):
         fmu.act(np.zeros(4))  # the library is gone: an error, not a crash
+
+
+# --- FMI 3.0 and the two call paths ---------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sample_fmu3(tmp_path_factory):
+    from treegen.export import export
+
+    return export(SAMPLE, "fmu3", tmp_path_factory.mktemp("fmu3"))[0]
+
+
+def test_fmi3_cosimulation_matches_the_tree_exactly(sample_fmu3):
+    runs = {}
+    sc = cosim.Scenario(episodes=3, steps=150, init_noise=0.05, push_time=0.2, push_force=-20.0,
+                        sensor_noise=(0.005,))
+    result = cosim.cosimulate(sample_fmu3, SAMPLE, sc, policies=runs)
+    assert result["fmu"]["fmi_version"] == "3.0"
+    assert result["match"]["ok"] and result["match"]["max_action_diff"] == 0.0
+    assert result["match"]["fmu_steps_checked"] == sum(e.length for e in runs["fmu"]) > 0
+    assert result["summary"]["fmu"] == result["summary"]["tree"]
+
+
+@pytest.mark.parametrize("which", ["fmu", "fmu3"])
+def test_public_api_path_equals_the_fast_path(which, sample_fmu, sample_fmu3, sample_tree):
+    path = sample_fmu if which == "fmu" else sample_fmu3
+    states = np.random.default_rng(3).normal(0, [0.5, 0.1, 0.5, 0.5], size=(200, 4))
+    got = {}
+    for fast in (True, False):
+        with cosim.FmuController(path, sample_tree.inputs, sample_tree.action_name, fast=fast) as fmu:
+            fmu.reset()
+            got[fast] = np.array([fmu.act(s) for s in states])
+    assert np.array_equal(got[True], got[False])
+    assert np.array_equal(got[True], sample_tree.predict(states))
+
+
+def test_public_api_path_reports_an_fmi_error(sample_fmu3, sample_tree):
+    with cosim.FmuController(sample_fmu3, sample_tree.inputs, sample_tree.action_name, step_size=-0.04,
+                             fast=False) as fmu:
+        fmu.reset()
+        with pytest.raises(cosim.FmuError, match="step size"):
+            fmu.act(np.zeros(4))
+
+
+def test_fmi3_error_status_is_reported_with_the_fmus_own_words(sample_fmu3, sample_tree):
+    with cosim.FmuController(sample_fmu3, sample_tree.inputs, sample_tree.action_name, step_size=-0.04) as fmu:
+        fmu.reset()
+        with pytest.raises(cosim.FmuError, match=r"fmi3DoStep returned Error; the FMU logged: .*step size"):
+            fmu.act(np.zeros(4))
+
+
+def test_fmi3_cli_wrong_token_is_one_line(sample_fmu3, tmp_path, capsys):
+    import re
+
+    def edit(name, data):
+        if name != "modelDescription.xml":
+            return data
+        return re.sub(rb'instantiationToken="[^"]*"', b'instantiationToken="{00000000-0000-0000-0000-000000000000}"', data)
+
+    fmu = _rewrite_fmu(sample_fmu3, tmp_path / "token.fmu", edit=edit)
+    err = _cli_error(fmu, capsys)
+    assert "fmi3InstantiateCoSimulation refused it" in err
+
+
+def test_a_tree_off_the_plant_is_refused_in_one_line(tmp_path, capsys):
+    doc = tree_mod.load(SAMPLE).to_dict()
+    doc["inputs"] = ["a", "theta", "x_dot", "theta_dot"]
+    doc["features"][0]["terms"][0]["input"] = "a"
+    other = tmp_path / "other.json"
+    tree_mod.save(tree_mod.from_dict(doc), other)
+    rc = main(["cosim", str(tmp_path / "x.fmu"), "--tree", str(other), "--episodes", "1", "--no-progress"])
+    assert rc == 2 and "does not observe" in capsys.readouterr().err
+
+
+def test_cosim_teacher_runs_with_one_torch_thread(sample_fmu, capsys):
+    """`cosim --teacher` limits torch to one thread (a subprocess, so this test's torch state is untouched)."""
+    code = ("import torch, sys; from treegen.cli import main; "
+            f"rc = main(['cosim', {str(sample_fmu)!r}, '--tree', {str(SAMPLE)!r}, '--episodes', '1', '--steps', '20', "
+            "'--teacher', '--no-progress']); assert torch.get_num_threads() == 1, torch.get_num_threads(); sys.exit(rc)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "teacher" in proc.stdout
+
+
+@pytest.mark.slow
+def test_fmi3_fmu_of_the_default_tree_matches_over_50_episodes(tmp_path, capsys):
+    """Issue 14: the FMI 3.0 FMU of the default controller against its tree, 50 episodes of 1000 steps."""
+    from treegen.export import export
+
+    tree = Path(__file__).resolve().parent.parent / "generated" / "tree.json"
+    fmu = export(tree, "fmu3", tmp_path)[0]
+    assert main(["cosim", str(fmu), "--tree", str(tree), "--episodes", "50", "--no-progress",
+                 "--report", str(tmp_path / "r.json")]) == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["fmu"]["fmi_version"] == "3.0" and report["match"]["ok"]
+    assert report["match"]["max_action_diff"] == 0.0 and len(report["episodes"]) == 50

@@ -258,7 +258,7 @@ def _run_verify(a) -> int:
 def _add_cosim(sub) -> None:
     from treegen import plant
 
-    p = sub.add_parser("cosim", help="run the exported FMU in closed loop with MuJoCo, beside the tree in Python")
+    p = sub.add_parser("cosim", help="run the exported FMU (FMI 2.0 or 3.0) in closed loop with MuJoCo, beside the tree in Python")
     p.add_argument("fmu", type=Path)
     p.add_argument("--tree", type=Path, default=None,
                    help="the tree file the FMU was exported from (default: the one the FMU names by sha256, found "
@@ -283,9 +283,36 @@ def _add_cosim(sub) -> None:
 
 
 def _run_cosim(a) -> int:
-    from treegen.cosim import run_cosim
+    from treegen import tree as tree_mod
+    from treegen.cosim import Scenario, cosimulate, find_source_tree, format_table
 
-    return run_cosim(a)
+    try:
+        sensor_noise = tuple(float(v) for v in a.sensor_noise.split(","))
+    except ValueError:
+        raise TreegenError(f"--sensor-noise {a.sensor_noise!r}: expected comma-separated numbers") from None
+    scenario = Scenario(episodes=a.episodes, steps=a.steps, seed=a.seed, init_noise=a.init_noise,
+                        push_time=a.push_time, push_force=a.push_force, push_on=a.push_on,
+                        push_duration=a.push_duration, sensor_noise=sensor_noise)
+    tree_path = a.tree if a.tree is not None else find_source_tree(a.fmu)
+    teacher, teacher_info = None, None
+    if a.teacher or a.teacher_dir is not None:  # torch only when the teacher row is asked for; cosim never imports it
+        import torch
+
+        from treegen.teacher import SHIPPED_TEACHER, Teacher
+
+        torch.set_num_threads(1)  # one observation per call: threads cost more than they give (17-28 s vs 4 s)
+        t = Teacher(SHIPPED_TEACHER if a.teacher_dir is None else a.teacher_dir)
+        teacher = lambda obs: float(t.act(obs[None, :])[0])  # noqa: E731
+        teacher_info = {"dir": "shipped" if a.teacher_dir is None else str(a.teacher_dir), "sha256": t.digest}
+    result = cosimulate(a.fmu, tree_path, scenario, teacher=teacher, teacher_info=teacher_info,
+                        progress=not a.no_progress)
+    if a.report is not None:
+        try:
+            tree_mod.atomic_write(a.report, tree_mod.canonical_json(result))
+        except OSError as e:
+            raise TreegenError(f"--report {a.report}: cannot write ({e.strerror or e})") from None
+    print(format_table(result))
+    return 0 if result["match"]["ok"] else 1
 
 
 # --- report (issue: report) -------------------------------------------------------------------

@@ -1,0 +1,64 @@
+"""The closed loop: one MuJoCo pendulum (plant.PlantBatch of one), any policy obs -> force, under a scenario."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from treegen import plant
+from treegen.cosim.scenario import Scenario
+
+
+@dataclass
+class Episode:
+    """One episode of one policy; arrays are NaN after the episode ends."""
+
+    seed: int
+    obs: np.ndarray  # (steps+1, 4) the plant's states
+    seen: np.ndarray  # (steps, 4) what the controller was given (state + sensor noise)
+    act: np.ndarray  # (steps,) the controller's outputs
+    reward: float
+    length: int
+
+
+class Loop:
+    """The plant reused episode after episode; it resets, pushes and steps through PlantBatch, as evaluate does."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.batch = plant.PlantBatch(1, init_noise=scenario.init_noise)
+
+    def run(self, act, index: int) -> Episode:
+        """Episode `index` with act(obs: (4,) float64) -> float; the plant clips the force to its bounds."""
+        sc, batch = self.scenario, self.batch
+        seed = sc.episode_seed(index)
+        n, steps = len(plant.OBS_NAMES), sc.steps
+        obs_rec = np.full((steps + 1, n), np.nan)
+        seen_rec = np.full((steps, n), np.nan)
+        act_rec = np.full(steps, np.nan)
+        obs = batch.reset([seed])[0]
+        obs_rec[0] = obs
+        noise = sc.noise(seed)
+        push, qfrc = sc.push_steps, sc.push_qfrc
+        action = np.zeros(1)
+        reward, length = 0.0, 0
+        for t in range(steps):
+            seen = obs if noise is None else obs + noise[t]
+            u = act(seen)
+            seen_rec[t] = seen
+            act_rec[t] = u
+            action[0] = u
+            pushing = t in push
+            if pushing:
+                batch.apply_push(0, qfrc)
+            states, r = batch.step(action)
+            if pushing:
+                batch.clear_push(0)
+            obs = states[0]
+            reward += float(r[0])
+            length += 1
+            obs_rec[t + 1] = obs
+            if not batch.alive[0]:
+                break
+        return Episode(seed, obs_rec, seen_rec, act_rec, float(reward), length)
