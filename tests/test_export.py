@@ -110,12 +110,13 @@ def test_generated_is_not_stale():
         for file_name, data in render(tree, fmt).items():
             assert (GENERATED / fmt / file_name).read_bytes() == data, f"{fmt}/{file_name}: {hint}"
     fmu_platform()
-    fresh = zipfile.ZipFile(io.BytesIO(render(tree, "fmu")["treegen_controller.fmu"]))
-    committed = zipfile.ZipFile(GENERATED / "fmu" / "treegen_controller.fmu")
-    assert sorted(fresh.namelist()) == sorted(committed.namelist()), hint
-    for member in fresh.namelist():
-        if not member.startswith("binaries/"):
-            assert fresh.read(member) == committed.read(member), f"fmu {member}: {hint}"
+    for fmt in ("fmu", "fmu3"):
+        fresh = zipfile.ZipFile(io.BytesIO(render(tree, fmt)["treegen_controller.fmu"]))
+        committed = zipfile.ZipFile(GENERATED / fmt / "treegen_controller.fmu")
+        assert sorted(fresh.namelist()) == sorted(committed.namelist()), hint
+        for member in fresh.namelist():
+            if not member.startswith("binaries/"):
+                assert fresh.read(member) == committed.read(member), f"{fmt} {member}: {hint}"
 
 
 def test_generated_readme_documents_the_regenerate_command():
@@ -128,7 +129,8 @@ def test_regenerate_writes_every_format_into_its_folder(tmp_path):
     (tmp_path / "tree.json").write_bytes(SAMPLE_TREE.read_bytes())
     written = regenerate(tmp_path)
     assert sorted(p.relative_to(tmp_path).as_posix() for p in written) == [
-        "c/treegen_controller.c", "c/treegen_controller.h", "fmu/treegen_controller.fmu", "py/treegen_controller.py"]
+        "c/treegen_controller.c", "c/treegen_controller.h", "fmu/treegen_controller.fmu",
+        "fmu3/treegen_controller.fmu", "py/treegen_controller.py"]
     again = {p: p.read_bytes() for p in written if p.suffix != ".fmu"}
     regenerate(tmp_path)
     assert all(p.read_bytes() == data for p, data in again.items())

@@ -1,8 +1,9 @@
-"""Regenerate generated/ from generated/tree.json: the default controller in all three formats.
+"""Regenerate generated/ from generated/tree.json: the default controller in every format.
 
     python -m treegen.export.regenerate [--dir generated]
 
-writes <dir>/py/treegen_controller.py, <dir>/c/treegen_controller.{c,h}, <dir>/fmu/treegen_controller.fmu.
+writes <dir>/py/treegen_controller.py, <dir>/c/treegen_controller.{c,h}, <dir>/fmu/treegen_controller.fmu (FMI 2.0),
+<dir>/fmu3/treegen_controller.fmu (FMI 3.0).
 """
 
 from __future__ import annotations
