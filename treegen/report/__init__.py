@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from treegen import plant
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.report import dashboard, pages, plots, views
@@ -35,6 +36,8 @@ def build_report(tree, traces: dict, out_dir, verify_report=None, metrics: dict 
     if not isinstance(tree, tree_mod.Tree):
         source = source or str(tree)
         tree = tree_mod.load(tree)
+    if traces is None:  # a tree off the plant (an imported one): what needs no closed loop
+        return _build_plant_free(tree, out_dir, verify_report, source)
     traces = check_traces(traces)
     _check_traces_match(tree, traces)
     if verify_report is not None and not isinstance(verify_report, dict):
@@ -59,13 +62,47 @@ def build_report(tree, traces: dict, out_dir, verify_report=None, metrics: dict 
     return out_dir / "index.html"
 
 
+def reads_the_plant(tree) -> bool:
+    """Whether the tree's inputs are the plant's observation, in order (what the closed-loop parts need)."""
+    return tuple(tree.inputs) == plant.OBS_NAMES
+
+
+def plant_note(tree) -> str:
+    """The one line a report on a tree off the plant says about what it leaves out."""
+    return (f"Closed-loop metrics, plots and the dashboard need the plant: this tree reads {list(tree.inputs)}, not "
+            f"the plant's observation {list(plant.OBS_NAMES)}.")
+
+
+def _build_plant_free(tree, out_dir, verify_report, source) -> Path:
+    """The report of a tree that does not read the plant: facts, rules, the tree diagram, verification."""
+    if verify_report is not None and not isinstance(verify_report, dict):
+        verify_report = pages.load_verify_report(verify_report)
+    out_dir = Path(out_dir)
+    _check_replaceable(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        os.chmod(work, 0o755)
+        _write(tree, None, work, verify_report, {}, "", source)
+        _replace_dir(work, out_dir)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return out_dir / "index.html"
+
+
 def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, source) -> None:
-    gear = dashboard.plant_geometry()["gear"]
-    figures = plots.draw_all(tree, traces, work, gear)
+    if traces is None:
+        figures = plots.draw_plant_free(tree, work)
+    else:
+        figures = None
+    if figures is None:
+        figures = plots.draw_all(tree, traces, work, dashboard.plant_geometry()["gear"])
     facts = pages.tree_facts(tree, source)
     rules_text = pages.render_rules(tree, views.leaf_rules(tree), facts)
     (work / "rules.txt").write_text(rules_text, encoding="utf-8")
-    (work / "dashboard.html").write_text(dashboard.render(tree, traces, source), encoding="utf-8")
+    if traces is not None:
+        (work / "dashboard.html").write_text(dashboard.render(tree, traces, source), encoding="utf-8")
     figure_rows = []
     for name, (png, svg) in figures.items():
         w, h = plots.SIZES[name]
@@ -73,14 +110,15 @@ def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, sourc
         figure_rows.append({"name": name, "title": title, "caption": caption, "png": png.name, "svg": svg.name,
                             "width": int(round(w * plots.DPI)), "height": int(round(h * plots.DPI))})
     missing = []
-    if "decision_boundary" not in figures:
+    if traces is not None and "decision_boundary" not in figures:
         missing.append("No decision-boundary map: the tree does not read both theta and theta_dot.")
-    if "learning_curve" not in figures:
+    if traces is not None and "learning_curve" not in figures:
         missing.append("No learning curve: the teacher's training log holds none.")
     index = pages.render_index(
         tree=facts, figures=figure_rows, missing_figures=missing, rules=rules_text,
         metrics=pages.metrics_table(metrics), metrics_note=metrics_note,
-        verify=pages.verify_view(verify_report, tree.sha256))
+        verify=pages.verify_view(verify_report, tree.sha256), has_dashboard=traces is not None,
+        plant_note=plant_note(tree) if traces is None else None)
     (work / "index.html").write_text(index, encoding="utf-8")
     files = sorted(p.name for p in work.iterdir()) + [MANIFEST]
     manifest = {"format": REPORT_FORMAT, "version": 1, "tree": {"source": source, "sha256": tree.sha256},
@@ -148,9 +186,14 @@ def run_report(args, collect=None) -> int:
     metrics = None
     if getattr(args, "metrics", None):
         metrics = pages.load_metrics(args.metrics, tree.sha256)
+    _check_replaceable(Path(args.out))  # before the rollouts, which take a while
+    if not reads_the_plant(tree):
+        print(f"note: {plant_note(tree)}")
+        index = build_report(tree, None, args.out, verify_report=verify_report, source=source)
+        print(index)
+        return 0
     if collect is None:
         raise TreegenError("the report needs traces: no way to collect them was given")
-    _check_replaceable(Path(args.out))  # before the rollouts, which take a while
     index = build_report(tree, collect(tree), args.out, verify_report=verify_report, metrics=metrics, source=source)
     print(index)
     return 0

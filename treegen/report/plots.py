@@ -244,3 +244,9 @@ def draw_all(tree, traces: dict, out_dir: Path, gear: float) -> dict[str, list[P
             out["learning_curve"] = learning_curve(curve, out_dir)
         out["tree_diagram"] = tree_diagram(tree, views.tree_layout(tree), out_dir)
     return out
+
+
+def draw_plant_free(tree, out_dir: Path) -> dict[str, list[Path]]:
+    """The figures that need no closed loop (a tree off the plant): the tree diagram."""
+    with rc_context(_RC):
+        return {"tree_diagram": tree_diagram(tree, views.tree_layout(tree), out_dir)}
