@@ -211,6 +211,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                     MODEL_GUID);
         return NULL;
     }
+    if (MODEL_SELF_TEST() != 0) { /* e.g. built with clang -fno-honor-nans, which no macro reveals */
+        log_message(functions->logger, functions->componentEnvironment, instanceName, fmi2Error,
+                    "fmi2Instantiate: this binary of %s does not compute its tree exactly (%d self-test probes "
+                    "differ): rebuild it without -ffast-math, -ffinite-math-only or -fno-honor-nans",
+                    MODEL_IDENTIFIER_TEXT, MODEL_SELF_TEST());
+        return NULL;
+    }
     inst = (Instance *)functions->allocateMemory(1, sizeof(Instance));
     length = strlen(instanceName);
     if (inst != NULL) {

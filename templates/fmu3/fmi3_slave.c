@@ -253,6 +253,13 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                   "from another export?)", MODEL_GUID);
         return NULL;
     }
+    if (MODEL_SELF_TEST() != 0) { /* e.g. built with clang -fno-honor-nans, which no macro reveals */
+        log_error(logMessage, instanceEnvironment,
+                  "fmi3InstantiateCoSimulation: this binary of %s does not compute its tree exactly (%d self-test "
+                  "probes differ): rebuild it without -ffast-math, -ffinite-math-only or -fno-honor-nans",
+                  MODEL_IDENTIFIER_TEXT, MODEL_SELF_TEST());
+        return NULL;
+    }
     if (eventModeUsed) {
         log_error(logMessage, instanceEnvironment,
                   "fmi3InstantiateCoSimulation: eventModeUsed, but this FMU has no Event Mode (hasEventMode=false)");
