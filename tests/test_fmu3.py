@@ -13,7 +13,6 @@ import pytest
 
 from test_export_support import EXTRA_WARNINGS, SAMPLE_TREE, STRICT, c_compiler, fmu_platform
 from treegen import tree as tree_mod
-from treegen.export import export
 from treegen.export.fmu import FMI3, fmi_headers, guid
 
 OK, DISCARD, ERROR = 0, 2, 3
@@ -21,14 +20,12 @@ N_FMI3_FUNCTIONS = 75  # every function fmi3Functions.h declares
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    """The sample tree exported as an FMI 3.0 FMU, and that FMU unpacked."""
+def built(sample_fmu3, tmp_path_factory):
+    """The sample tree's FMI 3.0 FMU (built once per session), unpacked."""
     fmu_platform()
-    out = tmp_path_factory.mktemp("fmu3")
-    fmu_path = export(SAMPLE_TREE, "fmu3", out)[0]
-    unzipped = out / "unzipped"
-    zipfile.ZipFile(fmu_path).extractall(unzipped)
-    return {"fmu": fmu_path, "dir": unzipped, "tree": tree_mod.load(SAMPLE_TREE)}
+    unzipped = tmp_path_factory.mktemp("fmu3") / "unzipped"
+    zipfile.ZipFile(sample_fmu3).extractall(unzipped)
+    return {"fmu": sample_fmu3, "dir": unzipped, "tree": tree_mod.load(SAMPLE_TREE)}
 
 
 def test_members_and_a_plain_c_wrapper(built):

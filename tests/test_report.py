@@ -18,7 +18,8 @@ from test_report_support import SAMPLE_TREE, VERIFY_REPORT, make_traces, sample_
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.report import MANIFEST, build_report, dashboard, pages, plots, views
-from treegen.report.traces import check_traces, closed_loop_metrics, sign_switches_per_s
+from treegen.metrics import closed_loop
+from treegen.report.traces import check_traces, sign_switches_per_s
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -286,7 +287,7 @@ def test_closed_loop_metrics_on_a_hand_made_episode():
     obs[1, 2, 1] = 0.3  # episode 2 fails on its second step
     obs[1, 3] = np.nan
     act = np.array([[1.0, -1.0, 1.0], [1.0, 1.0, np.nan]])
-    m = closed_loop_metrics(obs, act, 0.04)
+    m = closed_loop(obs, act, dt=0.04)
     assert m["success_rate"] == 0.5
     assert m["mean_return"] == (3 + 1) / 2
     assert m["max_abs_theta"] == 0.3
@@ -322,14 +323,16 @@ def test_output_folder_is_replaced_only_when_it_is_a_report(tree, tmp_path, no_f
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("keep me")
-    with pytest.raises(TreegenError, match="not a treegen report folder"):
+    with pytest.raises(TreegenError, match="notes.txt, which treegen did not write"):
         build_report(tree, small, mine)
     assert (mine / "notes.txt").read_text() == "keep me"
     out = tmp_path / "r"
     build_report(tree, small, out)
-    (out / "stale.txt").write_text("from an older report")
-    build_report(tree, small, out)
-    assert not (out / "stale.txt").exists() and (out / "index.html").exists()
+    build_report(tree, small, out)  # an earlier report is replaced
+    (out / "added.txt").write_text("a user's note beside the report")
+    with pytest.raises(TreegenError, match="added.txt, which treegen did not write"):
+        build_report(tree, small, out)  # ... but never a file the user put there
+    assert (out / "added.txt").read_text() == "a user's note beside the report" and (out / "index.html").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine", "r"]  # no temp folders left behind
 
 
@@ -388,6 +391,7 @@ def test_cli_report_wires_collect_traces_and_its_options(tmp_path, capsys, monke
     monkeypatch.setattr(treegen.teacher, "Teacher", lambda path: ("teacher at", path))
     verify = tmp_path / "v.json"
     verify.write_text(json.dumps(VERIFY_REPORT))
+    (tmp_path / "teacher.json").write_text(json.dumps({"config": {"hidden": 8}}))  # checked before it loads
     argv = ["report", str(SAMPLE_TREE), "--out", str(tmp_path / "r"), "--episodes", "1", "--steps", "25",
             "--seed", "7", "--teacher", str(tmp_path), "--verify-report", str(verify)]
     assert main(argv) == 0

@@ -48,12 +48,6 @@ def add_config_arguments(parser: argparse.ArgumentParser, defaults: DistillConfi
             parser.add_argument(flag, type=type(default), default=default, help=f"default {default}")
 
 
-def config_from_args(a: argparse.Namespace) -> DistillConfig:
-    cfg = DistillConfig(**{f.name: getattr(a, f.name) for f in dataclasses.fields(DistillConfig)})
-    validate_config(cfg)
-    return cfg
-
-
 def validate_config(cfg: DistillConfig) -> None:
     checks = [("max_depth", cfg.max_depth >= 1), ("rollout_episodes", cfg.rollout_episodes >= 1), ("rollout_steps", cfg.rollout_steps >= 1),
               ("sigma", cfg.sigma >= 0 and np.isfinite(cfg.sigma)), ("kd", np.isfinite(cfg.kd)),
@@ -138,11 +132,12 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
     """Distil, evaluate beside the teacher, write out_dir/tree.json and out_dir/metrics.json."""
     import torch
 
-    from treegen import tree as tree_mod
-    from treegen.evaluate import evaluate_policy, heldout_states, tree_summary, write_json
+    from treegen import jsonio, outputs
+    from treegen.evaluate import evaluate_policy, heldout_states, tree_summary
     from treegen.teacher import SHIPPED_TEACHER, Teacher
 
     torch.set_num_threads(1)
+    outputs.check_folder(out_dir)  # before the long work
     teacher_dir = Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER
     teacher = Teacher(teacher_dir)
     tree, info = distill(cfg, teacher)
@@ -159,7 +154,8 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
         "metrics": tree_m,
     }
     metrics = {"tree": tree_m, "teacher": teacher_m}
-    out_dir = Path(out_dir)
-    tree_mod.save(tree, out_dir / "tree.json")
-    write_json(out_dir / "metrics.json", {**metrics, **tree_m, "tree_sha256": tree.sha256})
+    doc = jsonio.document("treegen.metrics", {**metrics, **tree_m, "tree_sha256": tree.sha256})
+    # tree.json and metrics.json are one set: swapped in together, never one new beside one old
+    outputs.write_folder(out_dir, {"tree.json": tree.to_bytes(), "metrics.json": jsonio.dumps(doc)},
+                         "treegen distill", keep_other_outputs=True)
     return metrics
