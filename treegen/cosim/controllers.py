@@ -200,12 +200,9 @@ class FmuController:
         callbacks.logger = self._logger
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
-        try:
-            from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messages in C
-
-            addLoggerProxy(ctypes.byref(callbacks))
-        except Exception:  # without the proxy the message arrives unformatted, which is still readable
-            pass
+        # No fmpy.logging.addLoggerProxy: it keeps the last logger it wrapped in one process-wide slot, which
+        # fmpy's default callbacks then call after this controller (and its logger) is gone: a crash. treegen's
+        # wrappers format their own messages; another FMU's printf-style message arrives unformatted, still readable.
         self._callbacks = callbacks
         return callbacks
 
