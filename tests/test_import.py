@@ -224,13 +224,13 @@ def test_explain_follows_the_imported_tree(imported, capsys):
 def test_report_works_without_the_plant(imported, tmp_path, capsys):
     out = tmp_path / "report"
     assert main(["report", str(imported["dir"] / "tree.json"), "--out", str(out)]) == 0
-    said = capsys.readouterr().out
-    assert said.count("need the plant") == 1
-    assert sorted(p.name for p in out.iterdir()) == ["index.html", "report.json", "rules.txt", "tree_diagram.png",
-                                                     "tree_diagram.svg"]
+    said = capsys.readouterr()
+    assert said.err.count("need the plant") == 1 and said.out.strip().endswith("index.html")
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
+        "index.html", "report.json", "rules.txt", "tree_diagram.png", "tree_diagram.svg"]
     index = (out / "index.html").read_text()
     assert "need the plant" in index and "dashboard.html" not in index
-    assert f"THEN u = " in (out / "rules.txt").read_text()
+    assert "THEN u = " in (out / "rules.txt").read_text()
 
 
 def test_evaluate_and_cosim_say_they_need_the_plant(imported, capsys):
