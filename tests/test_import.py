@@ -332,6 +332,24 @@ def test_bad_names_and_bounds_are_refused(tmp_path, capsys, extra, message):
     assert not out.exists()
 
 
+def test_out_never_replaces_a_users_file(tmp_path, capsys):
+    import skops.io as sio
+
+    sio.dump(_fit("classifier"), tmp_path / "model.skops")
+    mine = tmp_path / "notes.json"
+    mine.write_text('{"my": "notes"}')
+    assert "not a JSON file treegen wrote" in _error(["import", str(tmp_path / "model.skops"), "--out", str(mine)],
+                                                     capsys)
+    assert mine.read_text() == '{"my": "notes"}'
+    assert "not a regular file" in _error(["import", str(tmp_path / "model.skops"), "--out", str(tmp_path)], capsys)
+    tree = tmp_path / "tree.json"
+    assert main(["import", str(tmp_path / "model.skops"), "--out", str(tree)]) == 0
+    first = tree.read_bytes()
+    assert main(["import", str(tmp_path / "model.skops"), "--out", str(tree)]) == 0  # its own file: replaced
+    assert tree.read_bytes() == first  # deterministic: byte-identical
+    capsys.readouterr()
+
+
 def test_python_api_from_sklearn_and_string_labels():
     from sklearn.tree import DecisionTreeClassifier
 

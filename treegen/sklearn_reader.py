@@ -197,21 +197,16 @@ def _bounds(bounds, reachable: list[float], leaf_outputs: list[float]) -> tuple[
 
 
 def import_model(model_path, out, inputs=None, output: str = DEFAULT_OUTPUT, bounds=None) -> Tree:
-    """`treegen import`: the skops file at model_path as a tree file at out (written atomically)."""
+    """`treegen import`: the skops file at model_path as a tree file at out (written atomically; out may only
+    replace a file treegen wrote)."""
+    from treegen import outputs
     from treegen import tree as tree_mod
 
-    out = Path(out)
-    if out.is_dir():
-        raise TreegenError(f"--out {out}: is a folder; give the tree file's path")
-    if not out.parent.is_dir():
-        raise TreegenError(f"--out {out}: the folder {out.parent} does not exist")
+    out = outputs.check_file(out, "--out")  # before any work: a user's own file there is refused, never replaced
     model = load_skops(model_path)
     tree = from_sklearn(model, inputs=inputs, output=output, bounds=bounds, source=f"model {Path(model_path).name}")
     tree = tree_mod.loads(tree.to_bytes(), source=str(out))  # the tree file's own checks, before anything is written
-    try:
-        tree_mod.save(tree, out)
-    except OSError as e:
-        raise TreegenError(f"--out {out}: cannot write ({e.strerror or e})") from None
+    outputs.write_file(out, tree.to_bytes(), "--out")
     return tree
 
 
