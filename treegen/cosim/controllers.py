@@ -5,12 +5,12 @@ An FMU is loaded, checked, instantiated, reset and terminated through fmpy's pub
 The per-step set-inputs / doStep / get-output has two paths giving identical results (tested):
   public  fmpy's setReal/doStep/getReal (FMI 3.0: setFloat64/doStep/getFloat64), which build ctypes arguments on
           every call: 5.1 us per call, 35.9 us per closed-loop step;
-  fast    (the default) the same three FMI functions of the same loaded binary, opened by its path under the
-          extracted FMU with ctypes and called with arguments built once: 1.5 us per call, 30.9 us per step
+  fast    (the default) the same three FMI functions of the binary fmpy loaded (its public `dll`), as fresh
+          ctypes function pointers called with arguments built once: 1.5 us per call, 30.9 us per step
           (the plant alone: 28.0 us per step).
 Measured with `python bench/bench_cosim.py --tree tests/data/sample_tree.json --episodes 3 --steps 500 --repeats 2`
-(FMI 2.0; the FMI 3.0 FMU on the fast path: 1.7 us per call). The fast path uses only the FMI standard's binary
-layout and fmpy's public `component` handle, not fmpy internals.
+(FMI 2.0; the FMI 3.0 FMU on the fast path: 1.7 us per call). The fast path uses fmpy's public `dll` and
+`component` attributes and the FMI standard's C signatures, not fmpy internals.
 """
 
 from __future__ import annotations
@@ -238,8 +238,10 @@ class FmuController:
     def _bind_fast(self):
         """act(obs) calling the binary's own three FMI functions with every argument built once (see the module
         docstring); restype int and no argtypes, so ctypes converts nothing per call."""
-        lib = ctypes.CDLL(str(Path(self._tmp) / self.binary_member))  # the library fmpy loaded: same handle
-        set_fn, step_fn, get_fn = (getattr(lib, n) for n in STEP_FUNCTIONS[self.fmi_version])
+        # the library fmpy loaded (FMU2Slave/FMU3Slave.dll); item access gives fresh function pointers (ctypes'
+        # documented behaviour), so fmpy's own, with their argtypes, stay as they are
+        lib = self.fmu.dll
+        set_fn, step_fn, get_fn = (lib[n] for n in STEP_FUNCTIONS[self.fmi_version])
         for fn in (set_fn, step_fn, get_fn):
             fn.restype, fn.argtypes = ctypes.c_int, None
         c = ctypes.c_void_p(self.fmu.component)
@@ -277,7 +279,6 @@ class FmuController:
             steps_done[0] = k + 1
             return out[0]
 
-        self._fast_lib = lib
         return act
 
     def _on_log2(self, component, instance, status, category, message) -> None:
@@ -333,7 +334,6 @@ class FmuController:
                     fmu.freeLibrary()
             except Exception:  # a failing terminate must not hide the error that brought us here
                 pass
-        self._fast_lib = None
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
