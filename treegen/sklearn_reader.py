@@ -152,8 +152,9 @@ def from_sklearn(model, inputs=None, output: str = DEFAULT_OUTPUT, bounds=None, 
     names = default_inputs(model) if inputs is None else [str(n) for n in inputs]
     if len(names) != t.n_features:
         raise TreegenError(f"{source} has {t.n_features} inputs, {len(names)} names were given: {names}")
+    origin = "the model's feature_names_in_ (rename with --inputs)" if inputs is None else "--inputs"
     for i, n in enumerate(names):
-        identifier(n, f"input name {i}")
+        identifier(n, f"input name {i} from {origin}")
     identifier(output, "output name")
     if len(set(names)) != len(names):
         raise TreegenError(f"input names must be distinct, got {names}")
