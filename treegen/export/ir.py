@@ -11,7 +11,9 @@ An affine leaf's law is emitted as the tree file states it: the bias, then each 
 `- |c| * feature`, the same IEEE value) left to right, the bias always printed (so even the sign of a zero
 result is the file's), then `clip(law, nan_value)` with nan_value = the bias clipped to the bounds. In C every
 product (in a feature or a law) is wrapped in `rounded(...)`, which the template defines so no compiler can
-fuse it into the following add.
+fuse it into the following add. One difference is left, in the sign of a zero only: an identity feature is read
+as the input itself, so an input -0.0 enters a law as -0.0 where the file's 0.0 + 1.0 * x gives +0.0; that can
+show only when a law's bias is -0.0 and its answer is zero, and -0.0 == 0.0 in every comparison.
 """
 
 from __future__ import annotations
@@ -155,11 +157,21 @@ def _fused_law_rows(tree: Tree, pool: np.ndarray) -> list[int]:
             continue
         acc = nd.value
         for k, c in nd.law:
-            acc = float(Fraction(acc) + Fraction(c) * Fraction(float(values[r, k])))
+            acc = _rounded(Fraction(acc) + Fraction(c) * Fraction(float(values[r, k])))
+            if not math.isfinite(acc):
+                break
         fused = clip_action(np.array([acc]), nd.value, tree.action_low, tree.action_high)[0]
         if fused != tree.leaf_output(nd.id, values[r]):
             out.append(r)
     return out
+
+
+def _rounded(exact: Fraction) -> float:
+    """An exact rational rounded to float64 (to nearest, ties to even), +-inf past the range."""
+    try:
+        return float(exact)
+    except OverflowError:
+        return math.inf if exact > 0 else -math.inf
 
 
 def _law(tree: Tree, nd, feature_vars: list[str]) -> dict:
