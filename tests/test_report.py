@@ -18,6 +18,7 @@ from test_report_support import SAMPLE_TREE, VERIFY_REPORT, make_traces, sample_
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.report import MANIFEST, build_report, dashboard, pages, plots, views
+from treegen import metrics
 from treegen.metrics import closed_loop
 from treegen.report.traces import check_traces, sign_switches_per_s
 
@@ -98,9 +99,7 @@ def test_control_effort_counts_sign_switches_per_second(traces):
         act = traces[f"{who}_act"][0]
         n = int(np.isfinite(act).sum())
         assert len(view[who]["force"]) == n
-        u = act[:n]
-        s = np.sign(u)[u != 0]
-        assert view[who]["switches_per_s"] == pytest.approx(np.count_nonzero(s[1:] != s[:-1]) / (n * 0.04))
+        assert view[who]["switches_per_s"] == metrics.sign_switches_per_s(act[:n], 0.04)  # the one count
 
 
 def test_sign_switches_on_a_known_sequence():
@@ -474,3 +473,14 @@ def test_affine_dashboard_frames_carry_each_terms_contribution(affine_report):
     assert seen > 50
     nodes = {n["id"]: n for n in dashboard.tree_map(tree)}
     assert nodes[3]["affine"] and nodes[3]["formula"] == tree.leaf_formula(3) and not nodes[2]["affine"]
+
+
+def test_the_verification_section_is_a_table_of_properties_not_raw_json(report):
+    html = (report / "index.html").read_text()
+    section = html[html.index('<section id="verification">'):html.index("</section>", html.index('id="verification"'))]
+    assert "<pre>" not in section and '"properties"' not in section
+    assert "<th>verdict</th>" in section and "<th>counterexample</th>" in section
+    assert "FAILED: bounded_output" in section  # the summary row says what failed
+    rows = re.findall(r"<tr>(.*?)</tr>", section, re.S)
+    bounded = next(r for r in rows if "bounded_output" in r and "<td>" in r and "refuted" in r)
+    assert "theta = 0.1" in bounded

@@ -18,8 +18,7 @@ import torch.nn.functional as F
 
 from treegen import plant
 from treegen.errors import TreegenError
-
-SHIPPED_TEACHER = Path(__file__).parent / "data" / "teacher"
+from treegen.resources import SHIPPED_TEACHER  # noqa: F401  the one home of package paths
 
 
 @dataclass

@@ -112,9 +112,6 @@ class Tree:
     def leaves(self) -> list[Node]:
         return [nd for nd in self.nodes if nd.is_leaf]
 
-    def node_depth(self, node_id: int) -> int:
-        return self._depths[node_id]
-
     @property
     def has_affine_leaves(self) -> bool:
         return bool(self._affine)
