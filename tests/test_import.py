@@ -353,18 +353,18 @@ def test_out_never_replaces_a_users_file(tmp_path, capsys):
 def test_python_api_from_sklearn_and_string_labels():
     from sklearn.tree import DecisionTreeClassifier
 
-    import treegen
+    from treegen.sklearn_reader import from_sklearn
 
     X = np.random.default_rng(1).normal(size=(300, 2))
     labels = np.where(X[:, 0] > 0.2, "go", np.where(X[:, 1] > 0, "stay", "back"))
     model = DecisionTreeClassifier(max_depth=3, random_state=0).fit(X, labels)
-    tree = treegen.from_sklearn(model, inputs=["p", "q"], output="choice", bounds=(0.0, 2.0))
+    tree = from_sklearn(model, inputs=["p", "q"], output="choice", bounds=(0.0, 2.0))
     assert tree.provenance["classes"] == ["back", "go", "stay"]
     assert tree.provenance["output"] == "the class's position in classes"
     states = np.random.default_rng(2).normal(size=(2000, 2))
     assert np.array_equal(model.classes_[tree.predict(states).astype(int)], model.predict(states))
     with pytest.raises(TreegenError, match="needs|is not fitted"):
-        treegen.from_sklearn(DecisionTreeClassifier())
+        from_sklearn(DecisionTreeClassifier())
 
 
 @pytest.mark.slow
