@@ -52,3 +52,15 @@ def sample_fmu(tmp_path_factory) -> Path:
     paths = [p for p in export(SAMPLE_TREE, "fmu", out, name="treegen_controller") if p.suffix == ".fmu"]
     assert len(paths) == 1
     return paths[0]
+
+
+@pytest.fixture(scope="session")
+def sample_fmu3(tmp_path_factory) -> Path:
+    """The sample tree exported as an FMI 3.0 FMU, once per session; tests only read it."""
+    import platform
+
+    if not (sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")):
+        pytest.skip("the FMU binary is built for linux64 only")
+    from treegen.export import export
+
+    return export(SAMPLE_TREE, "fmu3", tmp_path_factory.mktemp("sample_fmu3"))[0]

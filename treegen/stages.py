@@ -49,6 +49,12 @@ def check_finite(value, what: str, low: float | None = None, strict: bool = Fals
     return float(value)
 
 
+def _reads_the_plant(tree_path) -> bool:
+    from treegen import tree as tree_mod
+
+    return tuple(tree_mod.load(tree_path).inputs) == plant.OBS_NAMES
+
+
 def _load_teacher(path):
     """The teacher at path (default: shipped), its folder checked first; teacher.load_teacher (any kind) if present."""
     folder = resources.teacher_dir(path)
@@ -213,7 +219,7 @@ def evaluate(cfg: EvaluateConfig, log=None) -> EvaluateResult:
 @dataclass
 class ExportConfig:
     tree: Path
-    format: str  # py | c | fmu
+    format: str  # py | c | fmu | fmu3
     out: Path
     name: str = "treegen_controller"
 
@@ -233,7 +239,7 @@ def export(cfg: ExportConfig, log=None) -> ExportResult:
 
     tree = tree_mod.load(cfg.tree)
     outputs.check_folder(cfg.out)
-    if log and cfg.format == "fmu" and len(tree.nodes) > LARGE_TREE_NODES:
+    if log and cfg.format in ("fmu", "fmu3") and len(tree.nodes) > LARGE_TREE_NODES:
         from treegen import toolchain
 
         log(f"export: compiling the FMU binary for a {len(tree.nodes)}-node tree (stopped after "
@@ -277,7 +283,11 @@ def verify(cfg: VerifyConfig, log=print, teacher_act=None, teacher_source: str =
         outputs.check_folder(cfg.smt2, "--smt2")
     if cfg.report is not None:
         outputs.check_file(cfg.report)
-    if teacher_act is None and cfg.check_teacher:
+    plant_inputs = _reads_the_plant(cfg.tree)  # a teacher reads the plant's observation; an imported tree may not
+    if cfg.teacher is not None and cfg.check_teacher and not plant_inputs:
+        raise TreegenError(f"--teacher: the tree {cfg.tree} does not read the plant's inputs {list(plant.OBS_NAMES)}, "
+                           f"so no teacher can be sampled on it; drop --teacher")
+    if teacher_act is None and cfg.check_teacher and plant_inputs:
         folder = cfg.teacher
         if folder is None and (resources.SHIPPED_TEACHER / "actor.pt").is_file():
             folder = resources.SHIPPED_TEACHER
@@ -322,14 +332,17 @@ def cosim(cfg: CosimConfig) -> CosimResult:
     check_seed(scenario.seed, span=scenario.episodes)
     if cfg.report is not None:
         outputs.check_file(cfg.report)
-    teacher = None
-    if cfg.teacher:
+    tree_path = cfg.tree if cfg.tree is not None else cosim_mod.find_source_tree(cfg.fmu)
+    teacher, teacher_info = None, None
+    if cfg.teacher or cfg.teacher_dir is not None:  # cosim never imports torch: the teacher comes in as a callable
         import torch
 
-        torch.set_num_threads(1)  # one step at a time: threads cost more than they bring (4.1 s against 17-28 s)
-        teacher = _load_teacher(cfg.teacher_dir)
-    tree_path = cfg.tree if cfg.tree is not None else cosim_mod.find_source_tree(cfg.fmu)
-    result = cosim_mod.cosimulate(cfg.fmu, tree_path, scenario, teacher=teacher, teacher_dir=cfg.teacher_dir,
+        torch.set_num_threads(1)  # one observation per call: threads cost more than they give (17-28 s vs 4.1 s)
+        t = _load_teacher(cfg.teacher_dir)
+        teacher = lambda obs: float(t.act(obs[None, :])[0])  # noqa: E731
+        teacher_info = {"dir": "shipped" if cfg.teacher_dir is None else str(cfg.teacher_dir),
+                        "sha256": getattr(t, "digest", None)}
+    result = cosim_mod.cosimulate(cfg.fmu, tree_path, scenario, teacher=teacher, teacher_info=teacher_info,
                                   progress=cfg.progress)
     if cfg.report is not None:
         outputs.write_file(cfg.report, jsonio.dumps(jsonio.document("treegen.cosim-report", result)))
@@ -365,6 +378,11 @@ def report(cfg: ReportConfig, progress=None) -> ReportResult:
     tree = tree_mod.load(cfg.tree)
     verify_report = report_mod.pages.load_verify_report(cfg.verify_report) if cfg.verify_report else None
     metrics = report_mod.pages.load_metrics(cfg.metrics, tree.sha256) if cfg.metrics else None
+    if not report_mod.reads_the_plant(tree):  # an imported tree: the parts that need no closed loop
+        if progress:
+            progress(f"note: {report_mod.plant_note(tree)}")
+        return ReportResult(report_mod.build_report(tree, None, cfg.out, verify_report=verify_report,
+                                                    source=str(cfg.tree)))
     report_mod.check_report_inputs(tree)
     outputs.check_folder(cfg.out)
     teacher = _load_teacher(cfg.teacher)
