@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from treegen import jsonio, outputs, resources
+from treegen import jsonio, outputs, plant, resources  # plant: numpy only, MuJoCo loads on first use
 from treegen.errors import TreegenError
 
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence and gymnasium take seeds in [0, 2^32)
@@ -192,7 +192,6 @@ class EvaluateResult:
 
 def evaluate(cfg: EvaluateConfig, log=None) -> EvaluateResult:
     """The tree and its teacher in closed loop on the same seeds, and the tree's fidelity; log gets progress."""
-    from treegen import plant
     from treegen import tree as tree_mod
     from treegen.evaluate import evaluate_tree
 
