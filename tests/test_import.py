@@ -252,13 +252,13 @@ nonfinite = true
 name = "u-nonnegative"
 kind = "sign"
 claim = "u >= 0"
-box = { a = [-3.0, -2.0], b = [-0.5, 0.5], c = [-0.5, 0.5] }
-"""
+box = { a = [-3.0, -2.0], b = [-0.5, 0.5], c = [-0.5, 0.5]REST }
+"""  # REST bounds every other input: an unbounded one may be -inf in the counterexample, which sklearn cannot predict
 
 
 def test_verify_proves_bounds_and_refutes_a_false_sign_with_a_replayed_counterexample(imported, tmp_path, capsys):
     spec = tmp_path / "spec.toml"
-    spec.write_text(SPEC)
+    spec.write_text(SPEC.replace("REST", "".join(f", {name} = [-9.0, 9.0]" for name in imported["inputs"][3:])))
     report = tmp_path / "verify.json"
     rc = main(["verify", str(imported["dir"] / "tree.json"), "--spec", str(spec), "--report", str(report)])
     capsys.readouterr()
