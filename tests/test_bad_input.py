@@ -34,6 +34,8 @@ COMMANDS = {
     "teacher train": (["teacher", "train"], "--out", "folder", ("treegen.teacher", "train")),
     "cosim": (["cosim", str(ROOT / "generated" / "fmu" / "treegen_controller.fmu")], "--report", "file",
               ("treegen.cosim", "cosimulate")),
+    "robustness": (["robustness", TREE, "--no-teacher"], "--out", "folder", ("treegen.robustness", "robustness")),
+    "certify": (["certify", "--lqr"], "--report", "file", ("treegen.certify.run", "Plant")),
 }
 
 

@@ -8,9 +8,6 @@ Model edits go through the MuJoCo model (plant.PlantBatch.scale_model), never re
 from __future__ import annotations
 
 import dataclasses
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -303,45 +300,22 @@ def plot(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
-OUTPUT_FILES = ("robustness.json", "robustness.md", "robustness.png")
 
 
 def check_output_dir(out_dir: Path) -> None:
-    """Refuse a folder treegen did not write (it would be replaced) or one that cannot be written."""
-    out_dir = Path(out_dir)
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise TreegenError(f"{out_dir}: exists and is not a folder")
-        extra = sorted(p.name for p in out_dir.iterdir() if p.name not in OUTPUT_FILES)
-        if extra:
-            raise TreegenError(f"{out_dir}: holds files treegen did not write ({', '.join(extra[:3])}); "
-                               "choose an empty or new folder")
-    parent = out_dir.resolve().parent
-    if not parent.exists():
-        raise TreegenError(f"{out_dir}: the parent folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise TreegenError(f"{out_dir}: the parent folder {parent} is not writable")
+    """Refuse a folder treegen did not write (it would be replaced) or one that cannot be written (treegen.outputs)."""
+    from treegen import outputs
+
+    outputs.check_folder(out_dir)
 
 
 def write_output(result: dict, out_dir: Path) -> None:
-    """robustness.json, .md and .png written into a fresh sibling folder, then swapped in whole."""
-    from treegen.tree import atomic_write, canonical_json
+    """robustness.json, .md and .png: one set, built beside and swapped in whole (treegen.outputs)."""
+    from treegen import jsonio, outputs
 
-    out_dir = Path(out_dir)
-    parent = out_dir.resolve().parent
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=parent))
-    os.chmod(tmp, 0o755)
-    try:
-        atomic_write(tmp / "robustness.json", canonical_json(result))
-        atomic_write(tmp / "robustness.md", format_table(result).encode())
-        plot(result, tmp / "robustness.png")
-        old = None
-        if out_dir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old.", dir=parent))
-            os.replace(out_dir, old / "x")
-        os.replace(tmp, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+    def build(work: Path) -> None:
+        (work / "robustness.json").write_bytes(jsonio.dumps(result))
+        (work / "robustness.md").write_bytes(format_table(result).encode())
+        plot(result, work / "robustness.png")
+
+    outputs.write_folder(out_dir, build, "treegen robustness")
