@@ -89,27 +89,13 @@ def design(cfg: LQRConfig) -> dict:
 
 
 def write_teacher(cfg: LQRConfig, out_dir) -> dict:
-    """Design the law and write out_dir/teacher.json (refusing a folder that holds another teacher's weights)."""
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise TreegenError(f"{out_dir}: exists and is not a folder")
-    if out_dir.is_dir():
-        extra = sorted(p.name for p in out_dir.iterdir() if p.name != "teacher.json")
-        if extra:
-            raise TreegenError(f"{out_dir}: holds other files ({', '.join(extra[:3])}); choose an empty or new folder")
-        old = out_dir / "teacher.json"
-        if old.is_file():
-            try:
-                kind = json.loads(old.read_text()).get("kind")
-            except (ValueError, AttributeError):
-                kind = None
-            if kind != KIND:
-                raise TreegenError(f"{old}: is not an LQR teacher treegen wrote; not replacing it")
+    """Design the law and write out_dir/teacher.json as a set (refusing a folder holding what treegen did not write)."""
+    from treegen import jsonio, outputs
+
+    outputs.check_folder(out_dir)  # a file, a folder holding anything treegen did not write: refused first
     validate_config(cfg)
     meta = design(cfg)
-    from treegen.tree import atomic_write, canonical_json
-
-    atomic_write(out_dir / "teacher.json", canonical_json(meta))
+    outputs.write_folder(out_dir, {"teacher.json": jsonio.dumps(meta)}, "treegen teacher lqr")
     return meta
 
 
