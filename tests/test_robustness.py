@@ -129,3 +129,23 @@ def test_the_exported_fmu_runs_the_same_ladders_as_its_tree():
     cfg = RobustnessConfig(**TINY, axes=("push", "sensor_noise"), levels={"push": (0.0, 0.6), "sensor_noise": (0.02,)})
     result = robustness([fmu, TREE], cfg, with_teacher=False)
     assert result["policies"]["fmu"]["axes"] == result["policies"]["tree"]["axes"]
+
+
+@pytest.mark.slow
+def test_an_lqr_distilled_affine_tree_keeps_the_laws_margins(tmp_path):
+    """Issue 12's target on a short ladder: 4 affine leaves from the LQR oracle, >= 90% of its margins."""
+    from treegen.distill import DistillConfig, distill
+    from treegen.lqr import LQRConfig, write_teacher
+    from treegen.teacher import load_teacher
+
+    write_teacher(LQRConfig(), tmp_path / "lqr")
+    teacher = load_teacher(tmp_path / "lqr")
+    tree, _ = distill(DistillConfig(leaves="affine", max_depth=2), teacher)
+    assert len(tree.leaves) <= 16
+    cfg = RobustnessConfig(episodes=10, axes=("push", "sensor_noise", "reset_width"),
+                           levels={"push": (0.0, 1.0, 1.8, 2.0), "sensor_noise": (0.0, 0.04, 0.072, 0.08),
+                                   "reset_width": (0.01, 0.1, 0.153, 0.17)})
+    law, student = run_ladders(teacher.act, cfg), run_ladders(tree.predict, cfg)
+    for axis in cfg.axes:
+        assert law[axis]["margin"] is not None
+        assert student[axis]["margin"] is not None and student[axis]["margin"] >= 0.9 * law[axis]["margin"]
