@@ -407,6 +407,9 @@ class SweepConfig:
     jobs: int = -1  # joblib workers, -1: all cores
     grid: str = "ablation"
     teacher: Path | None = None
+    backend: str = "joblib"  # joblib | dask
+    scheduler: str | None = None  # a running dask scheduler's address; None: a LocalCluster here
+    settings: tuple[str, ...] = ()  # FIELD=VALUE DistillConfig settings applied to every cell
 
 
 @dataclass
@@ -423,12 +426,14 @@ def sweep(cfg: SweepConfig, log=None) -> SweepResult:
         raise TreegenError(f"--jobs {cfg.jobs!r}: must be a number of workers >= 1, or -1 for all cores")
     outputs.check_folder(cfg.out)
     teacher = resources.teacher_dir(cfg.teacher)
-    from treegen.sweep import run_sweep
+    from treegen.sweep import parse_settings, run_sweep
 
+    base = parse_settings(cfg.settings)
     if log:
-        log(f"sweep: grid {cfg.grid}, {cfg.seeds} data seeds, {cfg.episodes} episodes per cell, jobs {cfg.jobs}")
+        log(f"sweep: grid {cfg.grid}, {cfg.seeds} data seeds, {cfg.episodes} episodes per cell, "
+            f"backend {cfg.backend}, jobs {cfg.jobs}")
     table = run_sweep(cfg.out, grid=cfg.grid, seeds=cfg.seeds, episodes=cfg.episodes, jobs=cfg.jobs,
-                      teacher_dir=teacher)
+                      teacher_dir=teacher, backend=cfg.backend, scheduler=cfg.scheduler, base=base)
     if log:
         log(f"sweep: wrote {Path(cfg.out) / 'sweep.json'} and {Path(cfg.out) / 'sweep.md'}")
     return SweepResult(Path(cfg.out), table)
