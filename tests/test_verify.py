@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import z3
 
-from oracles import LiteralFPDomain
 from treegen import tree as tree_mod
 from treegen.tree import Feature
 from treegen.verification import encoding, spec as spec_mod
@@ -282,6 +281,26 @@ def _random_tree(rng: random.Random) -> tree_mod.Tree:
     return tree_mod.from_dict(doc)
 
 
+def literal_path(dom: encoding.FPDomain, tree, leaf: int) -> list:
+    """The reference encoding (slow): every split on the way to leaf as written, NaN to missing, else
+    float32(v) <= threshold with a literal IEEE cast; no rewrite."""
+    parent = {}
+    for nd in tree.nodes:
+        if not nd.is_leaf:
+            parent[nd.left], parent[nd.right] = (nd.id, True), (nd.id, False)
+    conds, k = [], leaf
+    while k in parent:
+        p, is_left = parent[k]
+        nd = tree.nodes[p]
+        v = dom.feature(tree.features[nd.feature])
+        as32 = z3.fpToFP(dom.rne, z3.fpToFP(dom.rne, v, z3.Float32(dom.ctx), dom.ctx), dom.sort, dom.ctx)
+        left = z3.If(z3.fpIsNaN(v, dom.ctx), z3.BoolVal(nd.missing_left, dom.ctx),
+                     z3.fpLEQ(as32, dom.val(nd.threshold), dom.ctx))
+        conds.append(left if is_left else z3.Not(left))
+        k = p
+    return conds[::-1]
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_verdicts_agree_with_the_reference_ieee_encoding(seed):
     rng = random.Random(seed)
@@ -293,11 +312,41 @@ def test_verdicts_agree_with_the_reference_ieee_encoding(seed):
     problem = LeafProblem(tree, box, lambda v: not v >= 0.0)
     ours = decide(problem, z3.Context())
     ctx = z3.Context()
-    ref = LiteralFPDomain(ctx, tree.inputs, box)
-    bad = [z3.And(ref.path(tree, k)) for k in problem.bad_leaves]
+    ref = encoding.FPDomain(ctx, tree.inputs, box)
+    bad = [z3.And(literal_path(ref, tree, k)) for k in problem.bad_leaves]
     s = encoding.bit_blasting_solver(ctx)
     s.add(*ref.constraints, z3.Or(bad) if bad else z3.BoolVal(False, ctx))
     expected = {"unsat": "proved", "sat": "refuted"}[str(s.check())]
     assert ours.verdict == expected
     if ours.verdict == "refuted":
         assert problem.violated(ours.state)
+
+
+# --- affine leaves (tree file version 2) ------------------------------------------------------------------------
+def affine_tree(coefficient=7.5) -> tree_mod.Tree:
+    """IF theta <= 0.05 THEN clip(0.1 + c*theta + 1.4*theta_dot) ELSE 3.0, laws over the raw inputs."""
+    t = one_split(0.05)
+    raw = tuple(Feature(n, ((i, 1.0),)) for i, n in enumerate(t.inputs))
+    nodes = (tree_mod.Node(0, feature=1, threshold=0.05, left=1, right=2, missing_left=True),
+             tree_mod.Node(1, value=0.1, law=((1, coefficient), (3, 1.4))), tree_mod.Node(2, value=3.0))
+    return tree_mod.Tree(t.inputs, raw, nodes, "force", -3.0, 3.0, {})
+
+
+def test_every_property_kind_decides_on_affine_leaves():
+    t = affine_tree()
+    box = Box({"x": (0.0, 0.0), "theta": (-0.2, 0.2), "x_dot": (0.0, 0.0), "theta_dot": (-1.0, 1.0)})
+    assert decide(BoundsProblemFor(t, Box({}, nonfinite=True)), z3.Context()).verdict == "proved"
+    out = decide(LeafProblem(t, box, lambda v: not v >= 0.0, claim=(">=", 0.0)), z3.Context())
+    assert out.verdict == "refuted" and t.predict([out.state])[0] < 0  # the law goes negative: a real witness
+    right = Box({"x": (0.0, 0.0), "theta": (0.0, 0.04), "x_dot": (0.0, 0.0), "theta_dot": (0.0, 1.0)})
+    assert decide(LeafProblem(t, right, lambda v: not v >= 0.0, claim=(">=", 0.0)), z3.Context()).verdict == "proved"
+    other = affine_tree(math.nextafter(7.5, 8.0))
+    pair = decide(PairProblem(t, other, box, 0.0), z3.Context())
+    assert pair.verdict == "refuted" and t.predict([pair.state])[0] != other.predict([pair.state])[0]
+    assert decide(PairProblem(t, affine_tree(), box, 0.0), z3.Context()).verdict == "proved"
+
+
+def BoundsProblemFor(t, box):
+    from treegen.verification.properties import BoundsProblem
+
+    return BoundsProblem(t, box, t.action_low, t.action_high)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import math
 import struct
+import time
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -23,6 +24,7 @@ import numpy as np
 import z3
 
 from treegen.tree import Feature, Tree, float32_le_bound
+from treegen.verification.program import Program, lower_tree
 from treegen.verification.query import run_query
 from treegen.verification.rounding import (DBL_MAX, UNIT_ROUNDOFF, ErrorBound, feature_error_bound, next_up,
                                            rational, to_float64)
@@ -211,20 +213,69 @@ class Domain:
         return nan, pinf, ninf
 
     # --- splits -------------------------------------------------------------------------------
+    def value_range(self, feature: Feature) -> tuple[Fraction, Fraction] | None:
+        """Bounds on the float64 value of a feature over the box (exact range widened by the rounding bound), or
+        None when the value may be NaN or +-inf (a box with nonfinite inputs, or an overflow in reach)."""
+        key = (feature.bias, feature.terms)
+        cache = self.__dict__.setdefault("_ranges", {})
+        if key not in cache:
+            bound = feature_error_bound(feature.bias, [c for _, c in feature.terms])
+            top = (1 + bound.alpha) * self.max_magnitude(feature) + bound.beta
+            if self.box.nonfinite or top >= DBL_MAX:
+                cache[key] = None
+            else:
+                lo = hi = rational(feature.bias)
+                for i, c in feature.terms:
+                    a, b = rational(c) * rational(self.lo[i]), rational(c) * rational(self.hi[i])
+                    lo, hi = lo + min(a, b), hi + max(a, b)
+                err = bound.alpha * self.max_magnitude(feature) + bound.beta
+                cache[key] = (lo - err, hi + err)
+        return cache[key]
+
+    def decided(self, feature: Feature, bound: float, strict: bool = False):
+        """True when every float64 value of the feature over the box is <= bound (< when strict), False when none
+        is, else None."""
+        r = self.value_range(feature) if self.mode != "naive" else None
+        if r is None:
+            return None
+        y = rational(bound)
+        if strict:
+            return True if r[1] < y else False if r[0] >= y else None
+        return True if r[1] <= y else False if r[0] > y else None
+
     def split(self, feature: Feature, threshold: float, missing_left: bool):
         """(goes-left, goes-right) conditions for one split in this domain's mode."""
+        naive = self.mode == "naive"  # no cast at all: only to show what goes wrong
+        return self.split_at(feature, threshold if naive else float32_le_bound(threshold), missing_left)
+
+    def split_at(self, feature: Feature, y: float, missing_left: bool, strict: bool = False):
+        """(goes-left, goes-right) for the float64 test: left iff v <= y (v < y when strict), or v is NaN and
+        missing_left. A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish."""
+        if math.isinf(y):  # the tests an isNaN or isInf check reads as: exact in every mode
+            f = self.feature(feature)
+            if y > 0:
+                inside = disj(f.ninf, f.finite) if strict else neg(f.nan)
+            else:
+                inside = False if strict else f.ninf
+            left = disj(conj(f.nan, missing_left), inside)
+            return left, neg(left)
+        settled = self.decided(feature, y, strict)
+        if settled is not None:
+            return settled, not settled
         f = self.feature(feature)
         ctx = self.ctx
         if self.mode == "naive":
-            return f.value <= q(threshold, ctx), f.value > q(threshold, ctx)
-        y = float32_le_bound(threshold)
+            return f.value <= q(y, ctx), f.value > q(y, ctx)
         if self.mode == "relaxed":
-            left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, f.value <= q(y, ctx)))
+            test = f.value < q(y, ctx) if strict else f.value <= q(y, ctx)
+            left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, test))
             return left, neg(left)
         # tight: both sides shrunk so that every nearby float64 input lands on the same side
+        low_side = y if strict else next_up(y)  # the smallest float64 that goes right
+        high_side = math.nextafter(y, -math.inf) if strict else y  # the largest that goes left
         margin = None if f.error is None else 2 * f.error + q(2 * UNIT_ROUNDOFF, ctx) * f.magnitude + q(_TIGHT_FLOOR, ctx)
-        lhs_left = f.linear <= q(y, ctx) if margin is None else f.linear + margin <= q(y, ctx)
-        lhs_right = f.linear >= q(next_up(y), ctx) if margin is None else f.linear - margin >= q(next_up(y), ctx)
+        lhs_left = f.linear <= q(high_side, ctx) if margin is None else f.linear + margin <= q(high_side, ctx)
+        lhs_right = f.linear >= q(low_side, ctx) if margin is None else f.linear - margin >= q(low_side, ctx)
         left = disj(conj(f.nan, missing_left), f.ninf, conj(f.finite, lhs_left))
         right = disj(conj(f.nan, not missing_left), f.pinf, conj(f.finite, lhs_right))
         return left, right
@@ -287,68 +338,78 @@ def _ident(name: str) -> str:
 
 
 class TreeTerms:
-    """A tree's splits, leaf paths and output as terms over a Domain; a split's terms are built when first needed."""
+    """A program's (or a lowered tree's) tests, leaf paths and output as terms over a Domain, built when needed."""
 
-    def __init__(self, tree: Tree, domain: Domain):
-        self.tree, self.domain = tree, domain
+    def __init__(self, tree, domain: Domain):
+        self.program = tree if isinstance(tree, Program) else _lowered(tree)
+        self.domain = domain
         self._splits: dict[int, tuple] = {}
-        self.node_paths: dict[int, list[int]] = {}  # leaf id -> node ids from the root
-        self._side: dict[int, tuple[int, bool]] = {}  # child -> (parent, is the left child)
-        for nd in tree.nodes:
-            if not nd.is_leaf:
-                self._side[nd.left], self._side[nd.right] = (nd.id, True), (nd.id, False)
-        for nd in tree.leaves:
-            ids, k = [nd.id], nd.id
-            while k in self._side:
-                k = self._side[k][0]
-                ids.append(k)
-            self.node_paths[nd.id] = ids[::-1]
         self._out = None
 
     def split(self, k: int) -> tuple:
-        """(goes-left, goes-right) at internal node k."""
+        """(goes-left, goes-right) at test node k."""
         if k not in self._splits:
-            nd = self.tree.nodes[k]
-            self._splits[k] = self.domain.split(self.tree.features[nd.feature], nd.threshold, nd.missing_left)
+            nd = self.program.nodes[k]
+            f = self.program.features[nd.feature]
+            if self.domain.mode == "naive" and nd.threshold is not None:  # the unsound demo: no cast at all
+                self._splits[k] = self.domain.split_at(f, nd.threshold, nd.missing_left)
+            else:
+                self._splits[k] = self.domain.split_at(f, nd.bound, nd.missing_left, nd.strict)
         return self._splits[k]
 
     def conditions(self, leaf: int) -> list:
-        """The split conditions from the root to leaf."""
-        ids = self.node_paths[leaf]
-        return [self.split(p)[0 if self._side[c][1] else 1] for p, c in zip(ids, ids[1:])]
+        """The test conditions from the root to leaf (stopping at the first one the box decides false)."""
+        out = []
+        for p, is_left in self.program.steps(leaf):
+            c = self.split(p)[0 if is_left else 1]
+            out.append(c)
+            if c is False:
+                break
+        return out
 
     def path(self, leaf: int):
         return conj(*self.conditions(leaf))
 
-    def output(self) -> z3.ArithRef:
-        """The action as one nested if-then-else (relaxed mode: left and right are complements)."""
-        if self._out is None:
-            memo = {}
-            order = []
-            stack = [0]
-            while stack:  # post-order without recursion (trees may be 64 deep)
-                k = stack.pop()
-                order.append(k)
-                nd = self.tree.nodes[k]
-                if not nd.is_leaf:
-                    stack += [nd.left, nd.right]
-            ctx = self.domain.ctx
-            for k in reversed(order):
-                nd = self.tree.nodes[k]
-                if nd.is_leaf:
-                    memo[k] = q(nd.value, ctx)
-                else:
-                    c = self.split(k)[0]
-                    memo[k] = memo[nd.left] if c is True else memo[nd.right] if c is False else z3.If(
-                        c, memo[nd.left], memo[nd.right])
+    def leaf_value(self, leaf: int):
+        """The leaf's output: an exact constant, or its feature's term (FeatureTerm) for a feature-valued leaf."""
+        nd = self.program.nodes[leaf]
+        if nd.output < 0:
+            return q(nd.value, self.domain.ctx)
+        return self.domain.feature(self.program.features[nd.output]).value
+
+    def output(self, value=None) -> z3.ExprRef:
+        """The output (or value(leaf id) per leaf) as one nested if-then-else over the tests the box leaves open."""
+        if value is None and self._out is not None:
+            return self._out
+        value = value or self.leaf_value
+        nodes = self.program.nodes
+        memo = {}
+        order, stack = [], [0]
+        while stack:  # the reachable nodes, children after parents, without recursion (programs may be deep)
+            k = stack.pop()
+            order.append(k)
+            nd = nodes[k]
+            if not nd.is_leaf:
+                c = self.split(k)[0]
+                stack += [nd.left] if c is True else [nd.right] if c is False else [nd.left, nd.right]
+        for k in reversed(order):
+            nd = nodes[k]
+            if nd.is_leaf:
+                memo[k] = value(k)
+            else:
+                c = self.split(k)[0]
+                memo[k] = memo[nd.left] if c is True else memo[nd.right] if c is False else z3.If(
+                    c, memo[nd.left], memo[nd.right])
+        if value == self.leaf_value:
             self._out = memo[0]
-        return self._out
+        return memo[0]
 
     def leaf_in(self, model) -> int:
         """The leaf whose path the model satisfies (relaxed mode)."""
         k = 0
-        while not self.tree.nodes[k].is_leaf:
-            nd = self.tree.nodes[k]
+        nodes = self.program.nodes
+        while not nodes[k].is_leaf:
+            nd = nodes[k]
             k = nd.left if _true_in(model, self.split(k)[0]) else nd.right
         return k
 
@@ -381,10 +442,11 @@ class FPDomain:
             self._features[key] = acc
         return self._features[key]
 
-    def split(self, feature: Feature, threshold: float, missing_left: bool):
+    def split_at(self, feature: Feature, y: float, missing_left: bool, strict: bool = False):
+        """left iff v <= y (v < y when strict), a NaN v left iff missing_left."""
         v = self.feature(feature)
-        y = float32_le_bound(threshold)  # the rewrite prove_split_rewrites establishes for every float64 v
-        left = z3.If(z3.fpIsNaN(v, self.ctx), z3.BoolVal(missing_left, self.ctx), z3.fpLEQ(v, self.val(y), self.ctx))
+        test = (z3.fpLT if strict else z3.fpLEQ)(v, self.val(y), self.ctx)
+        left = z3.If(z3.fpIsNaN(v, self.ctx), z3.BoolVal(missing_left, self.ctx), test)
         return left, z3.Not(left)
 
     def compare(self, feature: Feature, op: str, c: float):
@@ -394,20 +456,20 @@ class FPDomain:
     def real(self, i: int):
         return z3.fpToReal(self.x[i], self.ctx)
 
-    def path(self, tree: Tree, leaf: int) -> list:
-        """Conditions for reaching leaf, from the root."""
-        parent = {}
-        for nd in tree.nodes:
-            if not nd.is_leaf:
-                parent[nd.left], parent[nd.right] = (nd.id, True), (nd.id, False)
-        conds, k = [], leaf
-        while k in parent:
-            p, is_left = parent[k]
-            nd = tree.nodes[p]
-            lc, rc = self.split(tree.features[nd.feature], nd.threshold, nd.missing_left)
+    def path(self, tree, leaf: int) -> list:
+        """Conditions for reaching leaf of a program (a tree is lowered first), from the root."""
+        program = tree if isinstance(tree, Program) else _lowered(tree)
+        conds = []
+        for p, is_left in program.steps(leaf):
+            nd = program.nodes[p]
+            lc, rc = self.split_at(program.features[nd.feature], nd.bound, nd.missing_left, nd.strict)
             conds.append(lc if is_left else rc)
-            k = p
-        return conds[::-1]
+        return conds
+
+    def leaf_value(self, program: Program, leaf: int):
+        """The leaf's float64 output as an FP term."""
+        nd = program.nodes[leaf]
+        return self.val(nd.value) if nd.output < 0 else self.feature(program.features[nd.output])
 
     def state_of(self, model) -> list[float]:
         out = []
@@ -417,46 +479,75 @@ class FPDomain:
         return out
 
 
+_LOWERED: dict = {}
+
+
+def _lowered(tree: Tree) -> Program:
+    """lower_tree, once per tree object (a case query asks for the same tree's paths many times)."""
+    key = id(tree)
+    if key not in _LOWERED or _LOWERED[key][0] is not tree:
+        _LOWERED[key] = (tree, lower_tree(tree))
+    return _LOWERED[key][1]
+
+
 def bit_blasting_solver(ctx: z3.Context) -> z3.Solver:
     """A solver for pure floating-point queries: FP to bit-vectors to SAT (faster here than the default QF_FP)."""
-    t = [z3.Tactic(name, ctx) for name in ("simplify", "fpa2bv", "simplify", "bit-blast", "sat")]
+    names = ("simplify", "fpa2bv", "simplify", "propagate-values", "solve-eqs", "bit-blast", "sat")
+    t = [z3.Tactic(name, ctx) for name in names]
     return z3.Then(*t, ctx=ctx).solver()
 
 
 def prove_split_rewrites(tree: Tree) -> dict:
-    """The rewrite proof for this tree's thresholds (once per process for the same set of thresholds)."""
-    pairs = tuple((t, float32_le_bound(t)) for t in sorted({nd.threshold for nd in tree.nodes if not nd.is_leaf}))
-    if pairs not in _REWRITE_PROOFS:
-        _REWRITE_PROOFS[pairs] = _prove_split_rewrites(pairs)
-    return copy.deepcopy(_REWRITE_PROOFS[pairs])
+    """The rewrite proof for this tree's distinct thresholds: float32(v) <= t  <=>  v <= float32_le_bound(t)."""
+    return split_rewrite_proof(sorted({nd.threshold for nd in tree.nodes if not nd.is_leaf}))
 
 
-_REWRITE_PROOFS: dict[tuple, dict] = {}
+def split_rewrite_proof(thresholds) -> dict:
+    """For every non-NaN float64 v and each threshold t:  float32(v) <= t  <=>  v <= y,  y = float32_le_bound(t).
 
-
-def _prove_split_rewrites(pairs: tuple) -> dict:
-    """Z3 FP proof that for every node and every non-NaN float64 v:  float32(v) <= t  <=>  v <= float32_le_bound(t).
-
-    One query for all thresholds at once (one symbolic v, one rounding, one comparison pair per threshold); UNSAT
-    proves them all. Returns the query's record; a SAT answer names the node whose rewrite is wrong.
+    The argument (docs/VERIFICATION.md): rounding to float32 is monotone (proved once by Z3, see
+    monotone_rounding_proof), so {v : float32(v) <= t} is a down-set of the float64 order; it is exactly
+    {v <= y} iff y is in it and the next float64 above y is not. Those two facts are exact float32 conversions of
+    two constants per threshold, evaluated here (numpy's conversion is IEEE round-to-nearest-even, the operation
+    the tree module performs). The cost is one fixed query plus O(thresholds) arithmetic, whatever the tree.
+    A threshold whose facts fail is named in `wrong`.
     """
-    ctx = z3.Context()
-    f64, f32, rne = z3.Float64(ctx), z3.Float32(ctx), z3.RNE(ctx)
-    v = z3.FP("v", f64)
-    as_sklearn = z3.fpToFP(rne, z3.fpToFP(rne, v, f32, ctx), f64, ctx)  # float32(v), widened back exactly
-    mismatch = [z3.fpLEQ(as_sklearn, z3.FPVal(t, None, f64, ctx), ctx) !=
-                z3.fpLEQ(v, z3.FPVal(y, None, f64, ctx), ctx) for t, y in pairs]
-    solver = bit_blasting_solver(ctx)
-    solver.add(z3.Not(z3.fpIsNaN(v, ctx)))
-    if mismatch:
-        solver.add(z3.Or(mismatch))
-    else:
-        solver.add(z3.BoolVal(False, ctx))
-    record, model = run_query(solver, "split rewrite float32(v) <= t  <=>  v <= y, every node")
-    record["thresholds"] = len(pairs)
-    if model is not None:
-        bits = model.eval(z3.fpToIEEEBV(v, ctx), model_completion=True).as_long()
-        bad_v = struct.unpack("<d", struct.pack("<Q", bits))[0]
-        wrong = [t for t, y in pairs if (float(np.float32(bad_v)) <= t) != (bad_v <= y)]
-        record["wrong"] = {"v": bad_v.hex(), "thresholds": [t.hex() for t in wrong]}
+    t0 = time.perf_counter()
+    ts = np.array([float(t) for t in thresholds], dtype=np.float64)
+    ys = np.array([float32_le_bound(t) for t in ts], dtype=np.float64)
+    with np.errstate(over="ignore"):
+        y_in = ys.astype(np.float32).astype(np.float64) <= ts
+        above = np.nextafter(ys, np.inf)
+        above_in = above.astype(np.float32).astype(np.float64) <= ts
+    bad = ~y_in | above_in | ~np.isfinite(ts)
+    mono = monotone_rounding_proof()
+    record = {k: v for k, v in mono.items()}
+    record["role"] = "split rewrite float32(v) <= t  <=>  v <= y, every threshold"
+    record["method"] = ("float32 rounding is monotone (the Z3 query of this record), and per threshold float32(y) "
+                        "<= t and float32(next float64 above y) > t (exact evaluation)")
+    record["thresholds"] = int(len(ts))
+    record["result"] = "unsat" if mono["result"] == "unsat" and not bad.any() else (
+        "sat" if bad.any() else mono["result"])
+    record["seconds"] = round(time.perf_counter() - t0, 6)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        v = float(above[k]) if above_in[k] else float(ys[k])
+        record["wrong"] = {"v": v.hex(), "thresholds": [float(t).hex() for t in ts[bad]]}
     return record
+
+
+_MONOTONE: dict = {}
+
+
+def monotone_rounding_proof() -> dict:
+    """Z3 FP proof (once per process): for non-NaN float64 v <= w, float32(v) <= float32(w) (round to nearest even)."""
+    if not _MONOTONE:
+        ctx = z3.Context()
+        f64, f32, rne = z3.Float64(ctx), z3.Float32(ctx), z3.RNE(ctx)
+        v, w = z3.FP("v", f64), z3.FP("w", f64)
+        solver = bit_blasting_solver(ctx)
+        solver.add(z3.Not(z3.fpIsNaN(v, ctx)), z3.Not(z3.fpIsNaN(w, ctx)), z3.fpLEQ(v, w, ctx),
+                   z3.Not(z3.fpLEQ(z3.fpToFP(rne, v, f32, ctx), z3.fpToFP(rne, w, f32, ctx), ctx)))
+        record, _ = run_query(solver, "float32 rounding is monotone on non-NaN float64")
+        _MONOTONE.update(record)
+    return copy.deepcopy(_MONOTONE)
