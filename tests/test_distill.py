@@ -148,6 +148,5 @@ def test_cli_distill_leaves_affine(tmp_path, capsys):
     assert main(["distill", "--out", str(out), "--leaves", "affine", "--max-depth", "2", "--dagger-iters", "0",
                  "--rollout-episodes", "3", "--rollout-steps", "100", "--episodes", "2"]) == 0
     assert (out / "tree.json").is_file() and (out / "metrics.json").is_file()
-    with pytest.raises(SystemExit) as e:  # argparse's one-line usage error
-        main(["distill", "--out", str(out), "--leaves", "cubic"])
-    assert e.value.code == 2
+    assert main(["distill", "--out", str(out), "--leaves", "cubic"]) == 2  # argparse's one-line usage error
+    assert "treegen: error: argument --leaves: invalid choice: 'cubic'" in capsys.readouterr().err
