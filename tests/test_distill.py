@@ -148,5 +148,5 @@ def test_cli_distill_leaves_affine(tmp_path, capsys):
     assert main(["distill", "--out", str(out), "--leaves", "affine", "--max-depth", "2", "--dagger-iters", "0",
                  "--rollout-episodes", "3", "--rollout-steps", "100", "--episodes", "2"]) == 0
     assert (out / "tree.json").is_file() and (out / "metrics.json").is_file()
-    # argparse's one-line usage error: main returns 2 as for every other mistake
-    assert main(["distill", "--out", str(out), "--leaves", "cubic"]) == 2
+    assert main(["distill", "--out", str(out), "--leaves", "cubic"]) == 2  # argparse's one-line usage error
+    assert "treegen: error: argument --leaves: invalid choice: 'cubic'" in capsys.readouterr().err

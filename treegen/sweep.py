@@ -133,6 +133,7 @@ def run_sweep(out_dir: Path, grid: str = "ablation", seeds: int = 5, episodes: i
         raise TreegenError(f"unknown sweep backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if scheduler and backend != "dask":
         raise TreegenError("--scheduler needs --backend dask")
+    outputs.check_folder(out_dir)  # before the long work
     kind = str(_teacher(teacher_dir).meta.get("kind", "td3"))
     cells = sweep_cells(grid, seeds, f"teacher ({kind.upper()})", base)
     results = run_cells(cells, episodes, teacher_dir, base, backend, jobs, scheduler)

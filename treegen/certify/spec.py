@@ -70,7 +70,7 @@ DEFAULT_SPEC = specs_dir() / "certify-default.toml"  # verify/ in a checkout, tr
 
 
 def load_spec(path: Path | str | None) -> CertifySpec:
-    """Read and check a spec; None reads verify/certify-default.toml of this checkout."""
+    """Read and check a spec; None reads the shipped verify/certify-default.toml (in a checkout or a wheel)."""
     path = DEFAULT_SPEC if path is None else Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
