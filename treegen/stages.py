@@ -50,7 +50,6 @@ def check_finite(value, what: str, low: float | None = None, strict: bool = Fals
 
 
 def _reads_the_plant(tree_path) -> bool:
-    from treegen import plant
     from treegen import tree as tree_mod
 
     return tuple(tree_mod.load(tree_path).inputs) == plant.OBS_NAMES
