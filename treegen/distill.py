@@ -23,7 +23,7 @@ class DistillConfig:
     seed: int = 0  # data seed: rollouts, resampling, and the tree's tie-breaking
     features: str = "pole_urgency"  # raw | pole_urgency | teacher_projection
     kd: float = DEFAULT_KD  # s, the pole_urgency gain
-    max_depth: int = 7
+    max_depth: int = 2  # with affine leaves 4 leaves suffice (docs/RESULTS.md); constant leaves need 7
     min_samples_leaf: int = 1
     rollout_episodes: int = 40  # noisy oracle rollouts
     rollout_steps: int = 500  # steps per rollout
@@ -42,7 +42,7 @@ class DistillConfig:
     perturb_sensor_noise: float = 0.0  # observation noise sigma drawn U(0, s) per episode; labels use the true state
     perturb_model: float = 0.0  # pole mass, gear, cart damping each x log-uniform in [1/(1+m), 1+m]
     # leaves: "constant" (scikit-learn's leaf means) or "affine" (a clipped ridge least-squares law per leaf)
-    leaves: str = "constant"
+    leaves: str = "affine"
     affine_ridge: float = 1e-4  # ridge penalty on the standardised law coefficients, relative to the leaf's weight
     affine_min_samples: int = 50  # a leaf with fewer samples keeps its constant
 
@@ -248,7 +248,8 @@ def distill_to_dir(cfg: DistillConfig, teacher_dir, out_dir: Path, episodes: int
         "treegen_version": __version__,
         "teacher": {"sha256": teacher.digest, "env_id": teacher.meta.get("env_id"), "seed": teacher.meta.get("seed"),
                     "steps": teacher.meta.get("steps"),
-                    **({"kind": teacher.meta["kind"]} if teacher.meta.get("kind", "td3") != "td3" else {})},
+                    **({"kind": teacher.meta["kind"], "config": teacher.meta.get("config")}
+                       if teacher.meta.get("kind", "td3") != "td3" else {})},
         "distill": dataclasses.asdict(cfg),
         "data": info,
         "metrics": tree_m,
