@@ -8,6 +8,7 @@ from treegen.errors import TreegenError
 from treegen.teacher import Teacher
 
 SMALL = dict(rollout_episodes=4, rollout_steps=150, validation_episodes=3)
+NOMINAL = dict(perturb_push=0.0, perturb_reset=0.0, perturb_sensor_noise=0.0, perturb_model=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -130,8 +131,9 @@ def test_perturbed_dagger_validates_under_perturbations_and_is_deterministic(tea
     t2, _ = distill(cfg, teacher)
     assert t1.to_bytes() == t2.to_bytes()
     assert all("validation_perturbed_success" in row for row in info["iterations"])
-    nominal, _ = distill(DistillConfig(seed=1, dagger_iters=1, **SMALL), teacher)
+    nominal, info = distill(DistillConfig(seed=1, dagger_iters=1, **NOMINAL, **SMALL), teacher)
     assert nominal.to_bytes() != t1.to_bytes()
+    assert all("validation_perturbed_success" not in row for row in info["iterations"])
 
 
 @pytest.mark.parametrize("field, value", [("leaves", "cubic"), ("perturb_reset", 0.3), ("perturb_push", -1.0),
