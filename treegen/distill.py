@@ -23,7 +23,7 @@ class DistillConfig:
     seed: int = 0  # data seed: rollouts, resampling, and the tree's tie-breaking
     features: str = "pole_urgency"  # raw | pole_urgency | teacher_projection
     kd: float = DEFAULT_KD  # s, the pole_urgency gain
-    max_depth: int = 7
+    max_depth: int = 2  # with affine leaves 4 leaves hold the law (docs/RESULTS.md); constant leaves need 7
     min_samples_leaf: int = 1
     rollout_episodes: int = 40  # noisy oracle rollouts
     rollout_steps: int = 500  # steps per rollout
@@ -36,11 +36,11 @@ class DistillConfig:
     q_grid: int = 21  # actions on which the critic's Q range is measured
     validation_episodes: int = 50  # closed-loop episodes that pick the best DAgger iterate
     # perturbation-aware data: every data and validation rollout runs under these (all 0: nominal, as in round 1)
-    perturb_push: float = 0.8  # rad/s: kicks on theta_dot drawn U(-p, p) ...
+    perturb_push: float = 0.0  # rad/s: kicks on theta_dot drawn U(-p, p) ...
     perturb_pushes: int = 2  # ... this many per episode, at uniform random steps
-    perturb_reset: float = 0.05  # reset half-width drawn U(0.01, w) per episode (0: the nominal 0.01)
-    perturb_sensor_noise: float = 0.01  # observation noise sigma drawn U(0, s) per episode; labels: the true state
-    perturb_model: float = 0.3  # pole mass, gear, cart damping each x log-uniform in [1/(1+m), 1+m]
+    perturb_reset: float = 0.0  # reset half-width drawn U(0.01, w) per episode (0: the nominal 0.01)
+    perturb_sensor_noise: float = 0.0  # observation noise sigma drawn U(0, s) per episode; labels: the true state
+    perturb_model: float = 0.0  # pole mass, gear, cart damping each x log-uniform in [1/(1+m), 1+m]
     # leaves: "constant" (scikit-learn's leaf means) or "affine" (a clipped ridge least-squares law per leaf)
     leaves: str = "affine"
     affine_ridge: float = 1e-4  # ridge penalty on the standardised law coefficients, relative to the leaf's weight

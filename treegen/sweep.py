@@ -16,21 +16,21 @@ from treegen.errors import TreegenError
 
 _TEACHERS: dict = {}
 
+PERTURBED = {"perturb_push": 0.8, "perturb_reset": 0.05, "perturb_sensor_noise": 0.01, "perturb_model": 0.3}
 ABLATION = [
-    ("default (affine leaves, depth 7, perturbation-aware DAgger, pole_urgency Kd 0.2, sigma 0.5)", {}),
-    ("round-1 default: constant leaves, nominal data", {"leaves": "constant", "perturb_push": 0.0,
-                                                        "perturb_reset": 0.0, "perturb_sensor_noise": 0.0,
-                                                        "perturb_model": 0.0}),
-    ("constant leaves", {"leaves": "constant"}),
-    ("nominal data (no perturbations)", {"perturb_push": 0.0, "perturb_reset": 0.0, "perturb_sensor_noise": 0.0,
-                                         "perturb_model": 0.0}),
+    ("default (affine leaves, depth 2, pole_urgency Kd 0.2, sigma 0.5, DAgger up to 8)", {}),
+    ("round-1 default: constant leaves, depth 7", {"leaves": "constant", "max_depth": 7}),
+    ("depth 1", {"max_depth": 1}),
+    ("depth 3", {"max_depth": 3}),
+    ("depth 7", {"max_depth": 7}),
+    ("depth 7, perturbation-aware data (kicks 0.8, resets 0.05, noise 0.01, model +-30%)",
+     {"max_depth": 7, **PERTURBED}),
+    ("constant leaves, depth 7, perturbation-aware data", {"leaves": "constant", "max_depth": 7, **PERTURBED}),
     ("raw features", {"features": "raw"}),
     ("teacher_projection", {"features": "teacher_projection"}),
     ("no DAgger", {"dagger_iters": 0}),
     ("sigma 0.2", {"sigma": 0.2}),
     ("sigma 1.0", {"sigma": 1.0}),
-    ("depth 2", {"max_depth": 2}),
-    ("depth 3", {"max_depth": 3}),
     ("VIPER Q-weighted resampling", {"viper": True}),
 ]
 
