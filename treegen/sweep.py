@@ -16,18 +16,21 @@ from treegen.errors import TreegenError
 
 _TEACHERS: dict = {}
 
+PERTURBED = {"perturb_push": 0.8, "perturb_reset": 0.05, "perturb_sensor_noise": 0.01, "perturb_model": 0.3}
 ABLATION = [
-    ("default (pole_urgency Kd 0.2, sigma 0.5, DAgger up to 8, depth 7)", {}),
+    ("default (affine leaves, depth 2, pole_urgency Kd 0.2, sigma 0.5, DAgger up to 8)", {}),
+    ("round-1 default: constant leaves, depth 7", {"leaves": "constant", "max_depth": 7}),
+    ("depth 1", {"max_depth": 1}),
+    ("depth 3", {"max_depth": 3}),
+    ("depth 7", {"max_depth": 7}),
+    ("depth 7, perturbation-aware data (kicks 0.8, resets 0.05, noise 0.01, model +-30%)",
+     {"max_depth": 7, **PERTURBED}),
+    ("constant leaves, depth 7, perturbation-aware data", {"leaves": "constant", "max_depth": 7, **PERTURBED}),
     ("raw features", {"features": "raw"}),
     ("teacher_projection", {"features": "teacher_projection"}),
-    ("teacher_projection, depth 2", {"features": "teacher_projection", "max_depth": 2}),
     ("no DAgger", {"dagger_iters": 0}),
-    ("no DAgger, sigma 1.0", {"dagger_iters": 0, "sigma": 1.0}),
     ("sigma 0.2", {"sigma": 0.2}),
     ("sigma 1.0", {"sigma": 1.0}),
-    ("Kd 0.13", {"kd": 0.13}),
-    ("depth 5", {"max_depth": 5}),
-    ("depth 3", {"max_depth": 3}),
     ("VIPER Q-weighted resampling", {"viper": True}),
 ]
 
