@@ -24,7 +24,7 @@ import numpy as np
 import z3
 
 from treegen.tree import Feature, Tree, float32_le_bound
-from treegen.verification.program import Program, lower_tree
+from treegen.verification.program import Composite, Program, feature_key, lower_tree
 from treegen.verification.query import run_query
 from treegen.verification.rounding import (DBL_MAX, UNIT_ROUNDOFF, ErrorBound, feature_error_bound, next_up,
                                            rational, to_float64)
@@ -80,6 +80,8 @@ class FeatureTerm:
     nan: object = False
     pinf: object = False
     ninf: object = False
+    centre: z3.ArithRef | None = None  # a Composite's  bias + sum c g  at its operands' float64 values
+    own_error: z3.ArithRef | None = None  # the rounding bound of this feature's own operations around `centre`
 
     @property
     def finite(self):
@@ -142,25 +144,35 @@ class Domain:
             return -self.x[i]
         return z3.If(self.x[i] >= 0, self.x[i], -self.x[i])
 
-    def max_magnitude(self, feature: Feature) -> Fraction:
-        """The largest |bias| + sum |c||x| over the box."""
+    def max_magnitude(self, feature) -> Fraction:
+        """The largest |bias| + sum |c||operand| over the box (operands: inputs, or a Composite's features)."""
+        if isinstance(feature, Composite):
+            return abs(rational(feature.bias)) + sum(
+                (abs(rational(c)) * self.value_magnitude(g) for g, c in feature.terms), Fraction(0))
         return abs(rational(feature.bias)) + sum(
             (abs(rational(c)) * max(abs(rational(self.lo[i])), abs(rational(self.hi[i]))) for i, c in feature.terms),
             Fraction(0))
 
-    def feature(self, feature: Feature) -> FeatureTerm:
+    def value_magnitude(self, feature) -> Fraction:
+        """A bound on |float64 value| of a feature over the box when finite: (1 + alpha) T + beta, at most DBL_MAX."""
+        bound = error_bound(feature)
+        return min(DBL_MAX, (1 + bound.alpha) * self.max_magnitude(feature) + bound.beta)
+
+    def feature(self, feature) -> FeatureTerm:
         """The term for a feature; the same arithmetic (bias and terms) gives the same term, whatever its name."""
-        key = (feature.bias, feature.terms)
+        key = feature_key(feature)
         if key not in self._features:
             self._features[key] = self._build_feature(feature, len(self._features))
         return self._features[key]
 
-    def _build_feature(self, feature: Feature, k: int) -> FeatureTerm:
+    def _build_feature(self, feature, k: int) -> FeatureTerm:
+        if isinstance(feature, Composite):
+            return self._build_composite(feature, k)
         ctx = self.ctx
         linear = q(feature.bias, ctx) + z3.Sum([q(c, ctx) * self.x[i] for i, c in feature.terms])
         magnitude = q(abs(feature.bias), ctx) + z3.Sum([q(abs(c), ctx) * self.abs_x(i) for i, c in feature.terms])
         bound = feature_error_bound(feature.bias, [c for _, c in feature.terms])
-        nan, pinf, ninf = self._classes(feature)
+        nan, pinf, ninf = self._classes([((self.nan[i], self.pinf[i], self.ninf[i]), c) for i, c in feature.terms])
         if bound.exact and feature.bias == 0.0 and len(feature.terms) == 1 and feature.terms[0][1] == 1.0:
             linear = self.x[feature.terms[0][0]]  # a raw input: keep the query readable
         if bound.exact or self.mode != "relaxed":
@@ -172,15 +184,24 @@ class Domain:
         if self.mode == "naive":
             term.value, term.nan, term.pinf, term.ninf = linear, False, False, False
             return term
+        operands = [((self.nan[i], self.pinf[i], self.ninf[i]), self.abs_x(i), c) for i, c in feature.terms]
+        self._overflow_and_rounding(term, feature, k, operands)
+        return term
+
+    def _overflow_and_rounding(self, term: FeatureTerm, feature, k: int, operands) -> None:
+        """The overflow case and the rounding interval of a feature's float64 value (operands: (class flags,
+        |value| term, coefficient) per term)."""
+        ctx, bound = self.ctx, term.bound
+        nan, pinf, ninf = term.nan, term.pinf, term.ninf
+        value, linear, error = term.value, term.linear, term.error
         # an overflow (possible only if the box reaches near DBL_MAX) leaves the result NaN or +-inf; only finite
-        # operands overflow, all bounded by the finite inputs' magnitude; a NaN input makes NaN whatever happens
+        # operands overflow, all bounded by the finite operands' magnitude; a NaN operand makes NaN whatever happens
         overflow_possible = (1 + bound.alpha) * self.max_magnitude(feature) + bound.beta >= DBL_MAX
         if overflow_possible:
             ovf = z3.Bool(self.fresh(f"f{k}_overflows"), ctx)
             flags = [z3.Bool(self.fresh(f"f{k}_is_{c}"), ctx) for c in ("nan", "pinf", "ninf")]
             finite_magnitude = q(abs(feature.bias), ctx) + z3.Sum([
-                q(abs(c), ctx) * z3.If(as_z3(disj(self.nan[i], self.pinf[i], self.ninf[i]), ctx),
-                                       q(0, ctx), self.abs_x(i)) for i, c in feature.terms])
+                q(abs(c), ctx) * z3.If(as_z3(disj(*cls), ctx), q(0, ctx), mag) for cls, mag, c in operands])
             self.constraints += [
                 *_at_most_one(flags),
                 z3.Implies(ovf, z3.And(z3.Or(flags), as_z3(neg(nan), ctx),
@@ -191,15 +212,56 @@ class Domain:
             term.nan, term.pinf, term.ninf = flags
         if self.mode == "relaxed" and not bound.exact:
             fin = term.finite
-            within = z3.And(linear - error <= value, value <= linear + error)
+            centre = linear if term.centre is None else term.centre
+            own = error if term.own_error is None else term.own_error
+            within = z3.And(centre - own <= value, value <= centre + own)
             self.constraints.append(within if fin is True else z3.Implies(as_z3(fin, ctx), within))
+
+    def _abs_value(self, feature, value):
+        """|value| of a feature's term, without a case split where the box fixes its sign."""
+        r = self.value_range(feature)
+        if r is not None and r[0] >= 0:
+            return value
+        if r is not None and r[1] <= 0:
+            return -value
+        return _abs(value)
+
+    def _build_composite(self, feature: Composite, k: int) -> FeatureTerm:
+        """A sum over other features' float64 values, rounded per operation: in relaxed mode a fresh real within
+        the rounding interval of  bias + sum c g  taken at the operands' float64 values (the operands' own
+        intervals then bound those); in tight mode its exact real composition and the errors' sum."""
+        ctx = self.ctx
+        ops = [(self.feature(g), c) for g, c in feature.terms]
+        bound = error_bound(feature)
+        linear = q(feature.bias, ctx) + z3.Sum([q(c, ctx) * g.linear for g, c in ops])
+        nan, pinf, ninf = self._classes([((g.nan, g.pinf, g.ninf), c) for g, c in ops])
+        if self.mode == "naive":
+            return FeatureTerm(linear, linear, None, linear, bound)
+        at_values = q(feature.bias, ctx) + z3.Sum([q(c, ctx) * g.value for g, c in ops])
+        abs_values = [self._abs_value(f, g.value) for (f, _), (g, _) in zip(feature.terms, ops)]
+        magnitude = q(abs(feature.bias), ctx) + z3.Sum([q(abs(c), ctx) * a for a, (_, c) in zip(abs_values, ops)])
+        own = None if bound.exact else q(bound.alpha, ctx) * magnitude + q(bound.beta, ctx)
+        inherited = [q(abs(c), ctx) * g.error for g, c in ops if g.error is not None and c != 0.0]
+        if self.mode == "relaxed":
+            value = at_values if bound.exact else z3.Real(self.fresh(f"f{k}_{_ident(feature.name)}"), ctx)
+            error = None if own is None and not inherited else z3.Sum(([own] if own is not None else []) + inherited)
+            term = FeatureTerm(value, linear, error, magnitude, bound, nan, pinf, ninf, centre=at_values, own_error=own)
+        else:  # tight: every value is its linear term; |g.value| <= |g.linear| + g.error bounds the magnitudes
+            bounds_abs = [_abs(g.linear) + (g.error if g.error is not None else q(0, ctx)) for g, _ in ops]
+            magnitude = q(abs(feature.bias), ctx) + z3.Sum([q(abs(c), ctx) * a for a, (_, c) in zip(bounds_abs, ops)])
+            own = None if bound.exact else q(bound.alpha, ctx) * magnitude + q(bound.beta, ctx)
+            error = None if own is None and not inherited else z3.Sum(([own] if own is not None else []) + inherited)
+            term = FeatureTerm(linear, linear, error, magnitude, bound, nan, pinf, ninf)
+        self._overflow_and_rounding(term, feature, k, [((g.nan, g.pinf, g.ninf), a, c)
+                                                       for (g, c), a in zip(ops, abs_values)])
         return term
 
-    def _classes(self, feature: Feature):
-        """NaN / +inf / -inf of the float64 result from the inputs' classes, following the operations in order."""
+    @staticmethod
+    def _classes(operands):
+        """NaN / +inf / -inf of the float64 result from the operands' classes ((nan, pinf, ninf), coefficient),
+        following the operations in order."""
         nan, pinf, ninf = False, False, False  # the bias is finite
-        for i, c in feature.terms:
-            xn, xp, xm = self.nan[i], self.pinf[i], self.ninf[i]
+        for (xn, xp, xm), c in operands:
             if c == 0.0:
                 pn, pp, pm = disj(xn, xp, xm), False, False  # 0 * inf is NaN
             elif c > 0:
@@ -216,13 +278,26 @@ class Domain:
     def value_range(self, feature: Feature) -> tuple[Fraction, Fraction] | None:
         """Bounds on the float64 value of a feature over the box (exact range widened by the rounding bound), or
         None when the value may be NaN or +-inf (a box with nonfinite inputs, or an overflow in reach)."""
-        key = (feature.bias, feature.terms)
+        key = feature_key(feature)
         cache = self.__dict__.setdefault("_ranges", {})
         if key not in cache:
-            bound = feature_error_bound(feature.bias, [c for _, c in feature.terms])
+            bound = error_bound(feature)
             top = (1 + bound.alpha) * self.max_magnitude(feature) + bound.beta
             if self.box.nonfinite or top >= DBL_MAX:
                 cache[key] = None
+            elif isinstance(feature, Composite):
+                ranges = [(self.value_range(g), c) for g, c in feature.terms]
+                if any(r is None for r, _ in ranges):
+                    cache[key] = None
+                else:
+                    lo = hi = rational(feature.bias)
+                    mag = abs(rational(feature.bias))
+                    for (glo, ghi), c in ranges:
+                        a, b = rational(c) * glo, rational(c) * ghi
+                        lo, hi = lo + min(a, b), hi + max(a, b)
+                        mag += abs(rational(c)) * max(abs(glo), abs(ghi))
+                    err = bound.alpha * mag + bound.beta
+                    cache[key] = (lo - err, hi + err)
             else:
                 lo = hi = rational(feature.bias)
                 for i, c in feature.terms:
@@ -313,6 +388,15 @@ class Domain:
             else:
                 state.append(to_float64(numeral(model.eval(self.x[i], model_completion=True))))
         return state
+
+
+def error_bound(feature) -> ErrorBound:
+    """The rounding bound of a feature's own operations (a Composite's around its operands' float64 values)."""
+    return feature_error_bound(feature.bias, [c for _, c in feature.terms])
+
+
+def _abs(t):
+    return z3.If(t >= 0, t, -t)
 
 
 def _at_most_one(flags) -> list:
@@ -433,12 +517,14 @@ class FPDomain:
     def val(self, v: float):
         return z3.FPVal(float(v), None, self.sort, self.ctx)
 
-    def feature(self, feature: Feature):
-        key = (feature.bias, feature.terms)
+    def feature(self, feature):
+        key = feature_key(feature)
         if key not in self._features:
             acc = self.val(feature.bias)
-            for i, c in feature.terms:  # left to right, a rounded product then a rounded sum: no FMA
-                acc = z3.fpAdd(self.rne, acc, z3.fpMul(self.rne, self.val(c), self.x[i], self.ctx), self.ctx)
+            composite = isinstance(feature, Composite)
+            for g, c in feature.terms:  # left to right, a rounded product then a rounded sum: no FMA
+                operand = self.feature(g) if composite else self.x[g]
+                acc = z3.fpAdd(self.rne, acc, z3.fpMul(self.rne, self.val(c), operand, self.ctx), self.ctx)
             self._features[key] = acc
         return self._features[key]
 

@@ -36,6 +36,17 @@ class _Opaque:
     """A value the check does not follow (rule text built with %)."""
 
 
+class _ActValue:
+    """What explain's act(obs) returns: the action, which the act property of the same file proves equal to the
+    tree's; explain's leaf value for an affine leaf is checked to be exactly this call."""
+
+    def __repr__(self) -> str:
+        return "act(obs)"
+
+
+ACT_VALUE = "act(obs)"
+
+
 class _Knowledge:
     """What a path has taken as given about symbolic values: per comparison its truth, per value NaN or an interval."""
 
@@ -335,7 +346,7 @@ def validate_path_function(tree, path, language: str, budget_s: float | None = t
         def expected(steps, leaf):
             return tuple((k, names[t.nodes[k].feature], t.nodes[k].threshold,
                           "left" if (t.nodes[k].missing_left if test == "missing" else test == "<=") else "right",
-                          test) for k, test in steps) + ((leaf.id, leaf.value),)
+                          test) for k, test in steps) + ((leaf.id, ACT_VALUE if leaf.is_affine else leaf.value),)
         ref = tree_path_program(t, expected, numbering)
     else:
         result, fn = _c_path(path, inputs)
@@ -398,6 +409,10 @@ def _map_payloads(result, inputs, where):
 
     del index
     return walk(result)
+
+
+def _symbolic(v) -> bool:
+    return isinstance(v, (z3.ExprRef, _Opaque, _ActValue))
 
 
 class _Return(Exception):
@@ -488,6 +503,8 @@ class _PyInterp:
                 return base.at(index, at)
             if isinstance(base, (tuple, list)) and type(index) is int and -len(base) <= index < len(base):
                 return base[index]
+            if isinstance(base, dict) and not _symbolic(index) and index in base:
+                return base[index]
             raise tr.Unsupported(f"{at}: subscript {index!r} of {type(base).__name__} is outside the emitted subset")
         if isinstance(e, ast.IfExp):
             return self.expr(e.body if p.concrete(self.expr(e.test, env, p, at)) else e.orelse, env, p, at)
@@ -523,7 +540,25 @@ class _PyInterp:
             raise tr.Unsupported(f"{at}: operator {type(e.op).__name__} here is outside the emitted subset")
         if isinstance(e, ast.Call) and not e.keywords:
             return self.call(e, env, p, at)
+        if isinstance(e, (ast.ListComp, ast.GeneratorExp)):
+            return self.comprehension(e, env, p, at)
         raise tr.Unsupported(f"{at}: expression {type(e).__name__} is outside the emitted subset")
+
+    def comprehension(self, e, env, p, at):
+        """[elt for target in table if ...] over a concrete table (explain's law terms), in its own scope."""
+        if len(e.generators) != 1 or e.generators[0].is_async:
+            raise tr.Unsupported(f"{at}: a comprehension with {len(e.generators)} generators is outside the subset")
+        gen = e.generators[0]
+        table = self.expr(gen.iter, env, p, at)
+        if not isinstance(table, (tuple, list)):
+            raise tr.Unsupported(f"{at}: a comprehension over {type(table).__name__} is outside the emitted subset")
+        out = []
+        for item in table:
+            inner = dict(env)
+            self.assign(gen.target, item, inner, at)
+            if all(p.concrete(self.expr(c, inner, p, at)) for c in gen.ifs):
+                out.append(self.expr(e.elt, inner, p, at))
+        return out
 
     def fp(self, v, at):
         if isinstance(v, z3.FPRef):
@@ -542,6 +577,9 @@ class _PyInterp:
                 isnan = z3.fpIsNaN(a)
                 return isnan if isinstance(op, ast.NotEq) else z3.Not(isnan)
             raise tr.Unsupported(f"{at}: comparison {type(op).__name__} of computed values is outside the subset")
+        if isinstance(op, (ast.In, ast.NotIn)) and isinstance(b, (dict, tuple, list)) and not _symbolic(a) \
+                and not any(_symbolic(k) for k in b):
+            return (a in b) == isinstance(op, ast.In)
         fns = {ast.Lt: lambda x, y: x < y, ast.LtE: lambda x, y: x <= y, ast.Gt: lambda x, y: x > y,
                ast.GtE: lambda x, y: x >= y, ast.Eq: lambda x, y: x == y, ast.NotEq: lambda x, y: x != y}
         if type(op) in fns and not isinstance(a, _Opaque) and not isinstance(b, _Opaque):
@@ -558,6 +596,25 @@ class _PyInterp:
         if isinstance(f, ast.Name) and f.id == "float" and len(e.args) == 1 and "float" not in env:
             v = self.expr(e.args[0], env, p, at)
             return v if isinstance(v, z3.FPRef) else float(v)
+        if isinstance(f, ast.Name) and f.id == "act" and "act" not in env and len(e.args) == 1 \
+                and isinstance(self.expr(e.args[0], env, p, at), tr._Obs):
+            return _ActValue()  # the act property of this file proves act(obs) equal to the tree's action
+        if isinstance(f, ast.Name) and f.id in ("str", "repr", "abs") and f.id not in env and len(e.args) == 1:
+            v = self.expr(e.args[0], env, p, at)
+            if f.id == "abs" and type(v) in (int, float):
+                return abs(v)
+            if f.id == "abs" and isinstance(v, z3.FPRef):
+                return z3.fpAbs(v)
+            if f.id != "abs" and type(v) in (int, float, str, bool):
+                return str(v) if f.id == "str" else repr(v)
+            if f.id != "abs":
+                return _Opaque()  # text of a computed value: rule text only
+        if isinstance(f, ast.Attribute) and f.attr in ("startswith", "join") and len(e.args) == 1:
+            target, arg = self.expr(f.value, env, p, at), self.expr(e.args[0], env, p, at)
+            if isinstance(target, str) and f.attr == "startswith" and isinstance(arg, str):
+                return target.startswith(arg)
+            if isinstance(target, str) and f.attr == "join" and isinstance(arg, (list, tuple)):
+                return target.join(arg) if all(isinstance(x, str) for x in arg) else _Opaque()
         if isinstance(f, ast.Name) and f.id in self.functions and f.id not in env:
             fn = self.functions[f.id]
             if len(fn.args.args) != len(e.args):

@@ -3,7 +3,9 @@ feature-valued leaves. The tree file lowers into it (lower_tree); so do the emit
 functions (translation.py). The encoding (encoding.ProgramTerms, FPDomain) reads only this form.
 
 A test sends a state left iff  v <= bound  (v the feature's float64 value), and a NaN v left iff missing_left.
-A leaf returns `value`, or the float64 value of features[output] when output >= 0. `payload` is what a leaf
+A leaf returns `value`, or the float64 value of features[output] when output >= 0. A feature is a tree Feature
+over the inputs, or a Composite: a float64 sum over other features' float64 values (an affine law over derived
+features, rounded after each operation on already-rounded operands). `payload` is what a leaf
 stands for besides its number (the tree leaf a path function names, say); `origin` is the tree node it came from.
 """
 
@@ -69,7 +71,7 @@ class Program:
     def evaluate(self, states) -> tuple[np.ndarray, np.ndarray]:
         """Exact float64 evaluation: (outputs, leaf ids) for states (n, inputs)."""
         s = np.atleast_2d(np.asarray(states, dtype=np.float64))
-        vals = feature_values(self.features, s) if self.features else np.zeros((len(s), 0))
+        vals = program_feature_values(self.features, s)
         leaf = np.zeros(len(s), dtype=np.int64)
         out = np.zeros(len(s))
         for r in range(len(s)):
@@ -83,8 +85,59 @@ class Program:
         return out, leaf
 
 
-def feature_key(f: Feature) -> tuple:
+@dataclass(frozen=True)
+class Composite:
+    """bias + c1*g1 + c2*g2 + ... in float64, terms in order, one rounding per operation, where each g is the
+    float64 value of another feature (a Feature over the inputs or a Composite): a law over derived features."""
+
+    name: str
+    terms: tuple  # ((Feature | Composite, coefficient), ...)
+    bias: float = 0.0
+
+
+def feature_key(f) -> tuple:
+    """What a feature computes, without its name: equal keys, equal float64 values."""
+    if isinstance(f, Composite):
+        return ("of", f.bias, tuple((feature_key(g), c) for g, c in f.terms))
     return (f.bias, f.terms)
+
+
+def is_raw(f) -> bool:
+    """A feature that is one input itself (bias 0, one term with coefficient 1): exact."""
+    return isinstance(f, Feature) and f.bias == 0.0 and len(f.terms) == 1 and f.terms[0][1] == 1.0
+
+
+def composed(name: str, terms, bias: float):
+    """bias + sum c * g as a feature: a Feature over the inputs when every g is a raw input (the same float64
+    value, up to the sign of a zero), else a Composite; so the tree and code read from it get the same key."""
+    terms = tuple((g, float(c)) for g, c in terms)
+    if all(is_raw(g) for g, _ in terms):
+        return Feature(name, tuple((g.terms[0][0], c) for g, c in terms), float(bias))
+    return Composite(name, terms, float(bias))
+
+
+def program_feature_values(features, states: np.ndarray) -> np.ndarray:
+    """The float64 value of each feature (Feature or Composite) on states (n, inputs), as treegen.tree computes
+    features and laws: a running float64 sum, one numpy operation per rounding."""
+    memo: dict = {}
+
+    def column(f) -> np.ndarray:
+        key = feature_key(f)
+        if key not in memo:
+            if isinstance(f, Composite):
+                acc = np.full(len(states), f.bias, dtype=np.float64)
+                with np.errstate(invalid="ignore", over="ignore"):
+                    for g, c in f.terms:
+                        acc = acc + c * column(g)
+                memo[key] = acc
+            else:
+                memo[key] = feature_values([f], states)[:, 0]
+        return memo[key]
+
+    out = np.empty((len(states), len(features)), dtype=np.float64)
+    for k, f in enumerate(features):
+        out[:, k] = column(f)
+    return out
 
 
 class FeatureTable:
@@ -131,28 +184,15 @@ def lower_tree(tree: Tree) -> Program:
     return Program(tuple(tree.inputs), tuple(table.features), tuple(nodes) + tuple(extra), "tree file")
 
 
-def law_feature(tree: Tree, nd) -> Feature:
-    """The affine leaf's law bias + sum c * feature as a Feature over the inputs, when each feature it names is a raw
-    input (the law's terms are in the tree's features; a derived feature inside a law is composed exactly only
-    when it is an input)."""
-    terms = []
-    for k, c in leaf_law(nd):
-        f = tree.features[k]
-        if f.bias != 0.0 or len(f.terms) != 1 or f.terms[0][1] != 1.0:
-            return None
-        terms.append((f.terms[0][0], float(c)))
-    return Feature(f"law of leaf {nd.id}", tuple(terms), float(nd.value))
+def law_feature(tree: Tree, nd):
+    """The affine leaf's law bias + sum c * feature: a Feature over the inputs when each feature it names is a raw
+    input, else a Composite over the tree's features (their float64 values are the law's operands)."""
+    return composed(f"law of leaf {nd.id}", [(tree.features[k], c) for k, c in leaf_law(nd)], nd.value)
 
 
 def _lower_law(tree, nd, table, next_id, extra) -> PNode:
     """clip(law, low, high) as tests on the law's value: v < low -> low, v > high -> high, NaN -> nan_output."""
-    from treegen.errors import TreegenError
-
-    f = law_feature(tree, nd)
-    if f is None:
-        raise TreegenError(f"leaf {nd.id}: its law uses a derived feature; the verifier encodes laws over the raw "
-                           f"inputs only (a derived feature inside a law is a rounding of a rounding)")
-    k = table.add(f)
+    k = table.add(law_feature(tree, nd))
     nan_value = law_nan_output(tree, nd)
     low_id, mid_id, value_id, high_id, nan_id = next_id, next_id + 1, next_id + 2, next_id + 3, next_id + 4
     # root: v < low (NaN right) -> low; else: v <= high (NaN right) -> the law's value; else > high or NaN

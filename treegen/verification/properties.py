@@ -13,7 +13,7 @@ from treegen.tree import Feature, Tree, feature_values
 from treegen.verification import spec as spec_mod
 from treegen.verification.encoding import (Domain, FPDomain, TreeTerms, _lowered, as_z3, conj, disj, neg, numeral,
                                            q)
-from treegen.verification.program import Program
+from treegen.verification.program import Program, program_feature_values
 from treegen.verification.rounding import UNDERFLOW_ERROR, UNIT_ROUNDOFF, hex_float
 from treegen.verification.query import rlimit_count
 from treegen.verification.solve import Problem, decide
@@ -35,7 +35,7 @@ def lower_program(tree) -> Program:
 
 def feature_value(feature: Feature, state) -> float:
     """The float64 value treegen.tree computes for a feature at one state."""
-    return float(feature_values([feature], np.asarray([state], dtype=np.float64))[0, 0])
+    return float(program_feature_values([feature], np.asarray([state], dtype=np.float64))[0, 0])
 
 
 def _program(dom, tree):
@@ -87,6 +87,16 @@ class LeafProblem(Problem):
             return z3.And(dom.path(self.tree, leaf) + [as_z3(self._cond(dom), dom.ctx),
                                                         as_z3(self._bad_at(dom, leaf), dom.ctx)])
         return conj(self._cond(dom), _terms(dom, self.tree).path(leaf), self._bad_at(dom, leaf))
+
+    def violated_many(self, states):
+        outputs = self.tree.predict(states)
+        bad = np.array([bool(self.bad_value(float(o))) for o in outputs], dtype=bool)
+        if self.condition is not None:
+            f, op, c = self.condition
+            v = program_feature_values([f], np.asarray(states, dtype=np.float64))[:, 0]
+            with np.errstate(invalid="ignore"):
+                bad &= ~np.isnan(v) & _OPS[op](v, c)
+        return bad
 
     def violated_output(self, state, output) -> bool:
         if self.condition is not None:
@@ -144,15 +154,19 @@ class PairProblem(Problem):
         if isinstance(dom, FPDomain):
             pa, pb = _lowered_any(self.tree), _lowered_any(self.other)
             va, vb = dom.leaf_value(pa, a), dom.leaf_value(pb, b)
+            far = z3.Not(z3.fpEQ(va, vb, dom.ctx)) if self.tol == 0 else _far_fp(dom, va, vb, self.tol)
             differ = z3.Or(z3.fpIsNaN(va, dom.ctx), z3.fpIsNaN(vb, dom.ctx), z3.fpIsInf(va, dom.ctx),
-                           z3.fpIsInf(vb, dom.ctx), _far_fp(dom, va, vb, self.tol))
+                           z3.fpIsInf(vb, dom.ctx), far)
             return z3.And(dom.path(pa, a) + dom.path(pb, b) + [differ])
         ta, tb = _terms(dom, self.tree), _terms(dom, self.other)
         d = ta.leaf_value(a) - tb.leaf_value(b)
         tol = q(self.tol, dom.ctx)
         return conj(ta.path(a), tb.path(b), z3.Or(d > tol, d < -tol))
 
-    mixes_reals = True
+    @property
+    def mixes_reals(self) -> bool:
+        """A zero tolerance is an FP equality, so the exact case query stays pure floating point (bit-blasted)."""
+        return self.tol != 0
 
     def violated_many(self, states):
         ours = self.tree.predict(states)

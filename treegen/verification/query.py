@@ -19,13 +19,16 @@ def rlimit_count(solver) -> int:
 BUDGET_REASON = "budget"  # reason_unknown of a query stopped by the property's time budget
 
 
-def run_query(solver, role: str, deadline: float | None = None) -> tuple[dict, z3.ModelRef | None]:
+def run_query(solver, role: str, deadline: float | None = None, assumptions=(),
+              rlimit: int | None = None) -> tuple[dict, z3.ModelRef | None]:
     """Check one query; the record carries its verdict, seconds, Z3's rlimit count and the SMT-LIB2 text's hash.
 
     deadline (time.perf_counter() seconds): the query gets what is left of it as Z3's timeout; past it, the
     record says unknown with reason 'budget' without asking Z3."""
     smt2 = solver.to_smt2()
     record = {"role": role, "smt2_sha256": hashlib.sha256(smt2.encode()).hexdigest(), "smt2": smt2}
+    if assumptions:
+        record["assumptions"] = [str(a) for a in assumptions]
     if deadline is not None:
         left = deadline - time.perf_counter()
         if left <= 0:
@@ -33,12 +36,16 @@ def run_query(solver, role: str, deadline: float | None = None) -> tuple[dict, z
             return record, None
         solver.set("timeout", max(1, int(left * 1000)))
     before = rlimit_count(solver)
+    if rlimit is not None:
+        solver.set("rlimit", before + int(rlimit))  # Z3's limit is on the solver's running count
+        record["rlimit_budget"] = int(rlimit)
     t0 = time.perf_counter()
-    result = solver.check()
+    result = solver.check(*assumptions)
     seconds = time.perf_counter() - t0
     record.update(result=str(result), seconds=round(seconds, 6), rlimit=rlimit_count(solver) - before)
     if result == z3.unknown:
         reason = solver.reason_unknown()
         over = deadline is not None and time.perf_counter() >= deadline - 0.005
-        record["reason"] = BUDGET_REASON if over or reason in ("timeout", "canceled") else reason
+        spent = rlimit is not None and record["rlimit"] >= int(rlimit)
+        record["reason"] = BUDGET_REASON if over or spent or reason in ("timeout", "canceled", "max. resource limit exceeded") else reason
     return record, (solver.model() if result == z3.sat else None)

@@ -3,6 +3,7 @@ refute only with a float64 witness that replays, refining spurious relaxed model
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +50,10 @@ class Problem:
         """Does this action at this state violate the property (for replays through exported code too)?"""
         raise NotImplementedError
 
+    def case_of_state(self, state) -> tuple | None:
+        """The case a float64 state falls in (for a report), or None where the problem does not say."""
+        return None
+
     def violated_many(self, states: np.ndarray) -> np.ndarray:
         """violated() row by row (a problem may do it faster)."""
         return np.array([self.violated([float(v) for v in row]) for row in states], dtype=bool)
@@ -66,22 +71,55 @@ def _solver(ctx, dom, formula):
     return s
 
 
-def decide(problem: Problem, ctx: z3.Context, deadline: float | None = None) -> Outcome:
+EXACT_CASE_CAP_S = 3.0  # the first exact query of a case; a case that needs longer is deferred, not waited on
+
+
+def decide(problem: Problem, ctx: z3.Context, deadline: float | None = None, rlimit: int | None = None) -> Outcome:
     """Proved if the relaxed query is UNSAT; refuted with the first candidate that replays; unknown otherwise
-    (unknown (budget) when the deadline, a time.perf_counter() value, passes first)."""
+    (unknown (budget) when the deadline, a time.perf_counter() value, passes first, or a query spends more than
+    rlimit of Z3's resource count).
+
+    A spurious relaxed case whose exact query does not finish within EXACT_CASE_CAP_S is deferred: set aside
+    under an assumption literal so the search goes on to other cases (one of them may give a witness that
+    replays); deferred cases get the rest of the budget only when nothing else is left, and the property is
+    proved only once each of them is shown empty."""
     dom = Domain(ctx, problem.inputs, problem.box, "relaxed")
     violation = problem.relaxed(dom)
     solver = _solver(ctx, dom, violation)
     n_constraints = len(dom.constraints)
     out = Outcome("unknown")
     blocked = 0
+    deferred: list = []  # (assumption literal, case key)
+    sampled = False  # the one sampling pass, after the first spurious relaxed model
+
+    def block(key, literal=None):
+        nonlocal n_constraints
+        blocked_case = problem.case(dom, key)
+        solver.add(*dom.constraints[n_constraints:])  # any the blocked case's terms added
+        n_constraints = len(dom.constraints)
+        no_case = z3.Not(as_z3(blocked_case, ctx))
+        solver.add(no_case if literal is None else z3.Implies(literal, no_case))
+
     while True:
-        record, model = run_query(solver, "violation (relaxed)" if not blocked else
-                                  f"violation (relaxed, {blocked} spurious cases blocked)", deadline)
+        role = "violation (relaxed)" if not blocked and not deferred else (
+            f"violation (relaxed, {blocked} spurious cases blocked, {len(deferred)} deferred)")
+        record, model = run_query(solver, role, deadline, [lit for lit, _ in deferred], rlimit)
         out.queries.append(record)
-        if record["result"] == "unsat":
+        if record["result"] == "unsat" and not deferred:
             out.verdict = "proved"
             return out
+        if record["result"] == "unsat":  # only deferred cases are left: each must be shown empty
+            for lit, key in deferred:
+                rec, state = _exact_case(problem, ctx, key, deadline, rlimit)
+                out.queries.append(rec)
+                if state is not None:
+                    return _refuted(out, state, key, "exact IEEE float64 model")
+                if rec["result"] != "unsat":
+                    return _unknown(out, rec, f" on deferred case {key}")
+                solver.add(z3.Not(as_z3(problem.case(dom, key), ctx)))
+            deferred = []
+            blocked += 1
+            continue
         if record["result"] != "sat":
             return _unknown(out, record, "")
         key = problem.case_of(dom, model)
@@ -90,7 +128,7 @@ def decide(problem: Problem, ctx: z3.Context, deadline: float | None = None) -> 
             return _refuted(out, state, key, "relaxed model rounded to float64")
         tight = Domain(ctx, problem.inputs, problem.box, "tight")
         formula = problem.case(tight, key)
-        rec, tmodel = run_query(_solver(ctx, tight, formula), f"witness {key} (tight)", deadline)
+        rec, tmodel = run_query(_solver(ctx, tight, formula), f"witness {key} (tight)", deadline, (), rlimit)
         out.queries.append(rec)
         if tmodel is not None:
             state = tight.state_of(tmodel)
@@ -99,29 +137,45 @@ def decide(problem: Problem, ctx: z3.Context, deadline: float | None = None) -> 
         state = _neighbourhood(problem, dom.state_of(model))
         if state is not None:
             return _refuted(out, state, key, "float64 neighbour of the relaxed model")
-        fp = FPDomain(ctx, problem.inputs, problem.box)
-        s = bit_blasting_solver(ctx) if not getattr(problem, "mixes_reals", False) else z3.Solver(ctx=ctx)
-        formula = problem.case(fp, key)
-        s.add(*fp.constraints)
-        s.add(as_z3(formula, ctx))
-        rec, fmodel = run_query(s, f"witness {key} (exact IEEE float64)", deadline)
+        if not sampled:
+            sampled = True
+            state = _sampled(problem, dom.state_of(model))
+            if state is not None:
+                return _refuted(out, state, problem.case_of_state(state), "sampled float64 state")
+        cap = time.perf_counter() + EXACT_CASE_CAP_S
+        rec, state = _exact_case(problem, ctx, key, cap if deadline is None else min(deadline, cap), rlimit)
         out.queries.append(rec)
-        if rec["result"] == "sat":
-            state = fp.state_of(fmodel)
-            if not problem.violated(state):
-                raise EncodingBug(f"the exact float64 model {[v.hex() for v in state]} for case {key} violates the "
-                                  f"property in Z3's IEEE arithmetic but not in treegen.tree: the encoding is wrong")
+        if state is not None:
             return _refuted(out, state, key, "exact IEEE float64 model")
-        if rec["result"] != "unsat":
+        if rec["result"] == "unsat":
+            blocked += 1
+            block(key)
+        elif rec.get("reason") == BUDGET_REASON and (deadline is None or time.perf_counter() < deadline):
+            lit = z3.Bool(dom.fresh(f"defer_{len(deferred)}"), ctx)
+            deferred.append((lit, key))
+            block(key, lit)
+        else:
             return _unknown(out, rec, f" on case {key}")
-        blocked += 1
-        if blocked > MAX_REFINEMENTS:
+        if blocked + len(deferred) > MAX_REFINEMENTS:
             out.note = f"more than {MAX_REFINEMENTS} spurious relaxed cases"
             return out
-        blocked_case = problem.case(dom, key)
-        solver.add(*dom.constraints[n_constraints:])  # any the blocked case's terms added
-        n_constraints = len(dom.constraints)
-        solver.add(z3.Not(as_z3(blocked_case, ctx)))
+
+
+def _exact_case(problem: Problem, ctx, key, deadline, rlimit) -> tuple[dict, list | None]:
+    """The case in Z3's IEEE float64 theory: (record, a float64 witness that replays, or None)."""
+    fp = FPDomain(ctx, problem.inputs, problem.box)
+    s = bit_blasting_solver(ctx) if not getattr(problem, "mixes_reals", False) else z3.Solver(ctx=ctx)
+    formula = problem.case(fp, key)
+    s.add(*fp.constraints)
+    s.add(as_z3(formula, ctx))
+    rec, fmodel = run_query(s, f"witness {key} (exact IEEE float64)", deadline, (), rlimit)
+    if rec["result"] != "sat":
+        return rec, None
+    state = fp.state_of(fmodel)
+    if not problem.violated(state):
+        raise EncodingBug(f"the exact float64 model {[v.hex() for v in state]} for case {key} violates the "
+                          f"property in Z3's IEEE arithmetic but not in treegen.tree: the encoding is wrong")
+    return rec, state
 
 
 ULP_STEPS = np.array([k for k in range(-8, 9)], dtype=np.int64)
@@ -157,6 +211,34 @@ def _neighbourhood(problem: Problem, state) -> list | None:
     states = states[np.isfinite(states).all(axis=1) & (states >= lo).all(axis=1) & (states <= hi).all(axis=1)]
     hits = problem.violated_many(states)
     return [float(v) for v in states[int(np.flatnonzero(hits)[0])]] if hits.any() else None
+
+
+SAMPLES = 4096
+
+
+def _sampled(problem: Problem, near) -> list | None:
+    """A seeded sample of float64 states that violates the property in the tree module, or None: half over the
+    box (an unbounded input at magnitudes 1e-3 to 1e3), half around the relaxed model's state at relative and
+    absolute scales 1e-12 to 1e-1. Where a violation needs a rounding to fall one way (a one-ulp coefficient
+    mutant), a random state finds one far sooner than the case queries do; only a replayed state counts."""
+    rng = np.random.default_rng(0)
+    n = len(problem.inputs)
+    lo = np.array([problem.box.interval(name)[0] for name in problem.inputs])
+    hi = np.array([problem.box.interval(name)[1] for name in problem.inputs])
+    half = SAMPLES // 2
+    with np.errstate(over="ignore", invalid="ignore"):
+        wide = (hi - lo) > 1e6
+        u = lo + rng.random((half, n)) * (hi - lo)
+        scale = 10.0 ** rng.uniform(-3, 3, (half, n))
+        u = np.where(wide, rng.uniform(-1, 1, (half, n)) * scale, u)
+        base = np.asarray(near, dtype=np.float64)
+        base = np.where(np.isfinite(base), base, 0.0)
+        r = 10.0 ** rng.uniform(-12, -1, (SAMPLES - half, n))
+        v = base * (1 + rng.uniform(-1, 1, (SAMPLES - half, n)) * r) + rng.uniform(-1, 1, (SAMPLES - half, n)) * r
+    states = np.clip(np.vstack([u, v]), lo, hi)
+    states = states[np.isfinite(states).all(axis=1)]
+    hits = problem.violated_many(states)
+    return [float(x) for x in states[int(np.flatnonzero(hits)[0])]] if hits.any() else None
 
 
 def _ulp_step(b: np.int64, d: int) -> np.int64:

@@ -38,7 +38,7 @@ from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.tree import Feature
 from treegen.verification.encoding import Box, prove_split_rewrites
-from treegen.verification.program import FeatureTable, PNode, Program, lower_tree
+from treegen.verification.program import FeatureTable, PNode, Program, composed, lower_tree
 from treegen.verification.properties import PairProblem
 from treegen.verification.solve import decide
 
@@ -227,17 +227,28 @@ def _is_rne(e) -> bool:
     return z3.is_app(e) and e.decl().kind() == z3.Z3_OP_FPA_RM_NEAREST_TIES_TO_EVEN
 
 
-def _feature(e, index: dict, names, where: str) -> Feature:
-    """A float64 expression read as a feature (bias + c1*x1 + ..., each operation rounded, left to right) with
-    the same value up to the sign of a zero result: x - y = x + (-y) and c*x = -((-c)*x) exactly in IEEE,
-    1*x and 0 + p are p, addition and multiplication commute."""
-    lin = _linear(e, index)
+def _feature(e, index: dict, names, where: str, memo=None):
+    """A float64 expression read as a feature (bias + c1*g1 + ..., each operation rounded, left to right; each g an
+    input, or itself such an expression, as a law over a derived feature computes) with the same value up to the
+    sign of a zero result: x - y = x + (-y), c*x = -((-c)*x) and 1*x = x exactly in IEEE, 0 + p is p, addition
+    and multiplication commute. A Feature over the inputs when every g is an input, else a Composite."""
+    memo = {} if memo is None else memo
+    lin = _linear(e, index, memo)
     if lin is None:
-        raise Unsupported(f"{where}: the expression {_short(e)} is not a sum of constant multiples of inputs "
-                          f"(only +, - and * by a constant are in the emitted subset)")
+        raise Unsupported(f"{where}: the expression {_short(e)} is not a sum of constant multiples of inputs or of "
+                          f"such sums (only +, - and * by a constant are in the emitted subset)")
+    return _as_feature(lin, names)
+
+
+def _as_feature(lin, names):
     bias, terms = lin
-    name = " + ".join([repr(bias)] * (bias != 0.0) + [f"{c!r}*{names[i]}" for i, c in terms]) or "0.0"
-    return Feature(name, tuple(terms), bias)
+    operands = [(Feature(names[g], ((g, 1.0),)) if isinstance(g, int) else _as_feature(g, names), c) for g, c in terms]
+    name = " + ".join([repr(bias)] * (bias != 0.0) + [f"{c!r}*{_name(g)}" for g, c in operands]) or "0.0"
+    return composed(name, operands, bias)
+
+
+def _name(g) -> str:
+    return g.name if len(g.terms) == 1 and g.bias == 0.0 else f"({g.name})"
 
 
 def _short(e) -> str:
@@ -245,31 +256,60 @@ def _short(e) -> str:
     return text if len(text) < 90 else text[:87] + "..."
 
 
-def _product(e, index):
-    """(input index, coefficient) for c*x, x*c, x, -x or -(c*x); None otherwise."""
+def _operand(e, index, memo):
+    """An input's index, or the reading (bias, terms) of a computed sum used as one operand, or None."""
+    if e.get_id() in index:
+        return index[e.get_id()]
+    if _constant(e) is not None:
+        return None
+    lin = _linear(e, index, memo)
+    if lin is None or (len(lin[1]) == 1 and lin[0] == 0.0 and lin[1][0][1] == 1.0):
+        return None  # 0 + 1*g is g itself: read g, not a sum around it
+    return lin
+
+
+def _product(e, index, memo, bare: bool = True):
+    """(operand, coefficient) for c*g, g*c, g, -g or -(c*g) with g an input (or, bare=False excepted, a computed
+    sum); None otherwise. A bare sum is read only where nothing else reads (it is the coarsest reading)."""
     if e.get_id() in index:
         return index[e.get_id()], 1.0
     if not z3.is_app(e):
         return None
     kind = e.decl().kind()
     if kind == z3.Z3_OP_FPA_NEG:
-        inner = _product(e.children()[0], index)
+        inner = _product(e.children()[0], index, memo, bare)
         return None if inner is None else (inner[0], -inner[1])
     if kind == z3.Z3_OP_FPA_MUL and _is_rne(e.children()[0]):
         a, b = e.children()[1:]
         for x, c in ((a, b), (b, a)):
             cv = _constant(c)
-            if x.get_id() in index and cv is not None and math.isfinite(cv):
-                return index[x.get_id()], cv
+            if cv is not None and math.isfinite(cv):
+                g = _operand(x, index, memo)
+                if g is not None:
+                    return g, cv
+    if bare and kind in (z3.Z3_OP_FPA_ADD, z3.Z3_OP_FPA_SUB):
+        g = _operand(e, index, memo)
+        if g is not None:
+            return g, 1.0
     return None
 
 
-def _linear(e, index):
-    """(bias, [(input, coefficient), ...]) or None."""
+def _linear(e, index, memo=None):
+    """(bias, [(operand, coefficient), ...]) with each operand an input index or a nested reading; or None."""
+    memo = {} if memo is None else memo
+    key = e.get_id()
+    if key in memo:
+        return memo[key]
+    memo[key] = None  # a term is never its own operand
+    memo[key] = _read_linear(e, index, memo)
+    return memo[key]
+
+
+def _read_linear(e, index, memo):
     c = _constant(e)
     if c is not None:
         return (c, []) if math.isfinite(c) else None
-    p = _product(e, index)
+    p = _product(e, index, memo, bare=False)
     if p is not None:
         return 0.0, [p]
     if not z3.is_app(e):
@@ -277,16 +317,17 @@ def _linear(e, index):
     kind = e.decl().kind()
     if kind in (z3.Z3_OP_FPA_ADD, z3.Z3_OP_FPA_SUB) and _is_rne(e.children()[0]):
         a, b = e.children()[1:]
-        orders = [(a, b, 1.0)] if kind == z3.Z3_OP_FPA_SUB else [(a, b, 1.0), (b, a, 1.0)]
-        for prefix, last, _ in orders:
-            p = _product(last, index)
-            if p is None:
-                continue
-            if kind == z3.Z3_OP_FPA_SUB:
-                p = (p[0], -p[1])
-            pre = _linear(prefix, index)
-            if pre is not None:
-                return pre[0], pre[1] + [p]
+        orders = [(a, b)] if kind == z3.Z3_OP_FPA_SUB else [(a, b), (b, a)]
+        for bare in (False, True):  # a product reading first: it is the one the exporters emit
+            for prefix, last in orders:
+                p = _product(last, index, memo, bare)
+                if p is None:
+                    continue
+                if kind == z3.Z3_OP_FPA_SUB:
+                    p = (p[0], -p[1])
+                pre = _linear(prefix, index, memo)
+                if pre is not None:
+                    return pre[0], pre[1] + [p]
     return None
 
 
@@ -349,8 +390,56 @@ def python_act_term(path: Path, inputs: list) -> z3.FPRef:
     args = fn.args
     if len(args.args) != 1 or args.vararg or args.kwarg or args.kwonlyargs or args.posonlyargs or fn.decorator_list:
         raise Unsupported(f"{where}: act must take exactly one parameter and have no decorators")
-    env = {args.args[0].arg: _Obs(inputs)}
+    env = {args.args[0].arg: _Obs(inputs), _FUNCTIONS: _py_module_scope(module, where)}
     return _run(fn.body, env, lambda s, e: _py_stmt(s, e, where), where)
+
+
+_FUNCTIONS = "<functions>"  # env key (not an identifier): the file's own functions and numeric constants
+_MAX_CALL_DEPTH = 8
+
+
+def _py_module_scope(module, where: str) -> dict:
+    """The module's top-level functions, and its names bound once to a number (ACTION_LOW, say): what a call
+    from act may read. A name bound twice, or to anything else, is left out, so reading it is refused."""
+    functions, constants, counts = {}, {}, {}
+    for n in module.body:
+        targets = [n.name] if isinstance(n, (ast.FunctionDef, ast.ClassDef)) else [
+            t.id for t in getattr(n, "targets", []) if isinstance(t, ast.Name)]
+        for name in targets:
+            counts[name] = counts.get(name, 0) + 1
+        if isinstance(n, ast.FunctionDef):
+            functions[n.name] = n
+        elif isinstance(n, ast.Assign) and len(n.targets) == 1 and isinstance(n.targets[0], ast.Name) \
+                and _numeric_literal(n.value):
+            constants[n.targets[0].id] = n.value
+    once = {k for k, v in counts.items() if v == 1}
+    return {"functions": {k: v for k, v in functions.items() if k in once},
+            "constants": {k: v for k, v in constants.items() if k in once}, "depth": 0}
+
+
+def _py_call(node, env, at):
+    """A call of one of the module's own functions on numbers, executed inline (parameters bound to the
+    arguments' terms, the module's numeric constants in scope)."""
+    scope = env.get(_FUNCTIONS)
+    fn = scope["functions"].get(node.func.id) if scope else None
+    if fn is None or node.func.id in env:
+        raise Unsupported(f"{at}: a call of {node.func.id}() is outside the subset the exporter emits")
+    a = fn.args
+    if node.keywords or a.vararg or a.kwarg or a.kwonlyargs or a.posonlyargs or a.defaults or fn.decorator_list \
+            or len(a.args) != len(node.args) or scope["depth"] >= _MAX_CALL_DEPTH:
+        raise Unsupported(f"{at}: the call {node.func.id}() is not a plain call of a plain function")
+    callee = {name: _py_value(v, {}, at) for name, v in scope["constants"].items()}
+    callee.update({p.arg: _py_value(x, env, at) for p, x in zip(a.args, node.args)})
+    callee[_FUNCTIONS] = dict(scope, depth=scope["depth"] + 1)
+    where = f"{at} in {fn.name}()"
+    return _run(fn.body, callee, lambda s, e: _py_stmt(s, e, where), where)
+
+
+def _numeric_literal(node) -> bool:
+    """A number written out, optionally signed: -3.0, 2, +0.5."""
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        node = node.operand
+    return isinstance(node, ast.Constant) and type(node.value) in (int, float)
 
 
 def _py_stmt(s, env, where):
@@ -400,6 +489,8 @@ def _py_value(node, env, at):
     if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "float" \
             and "float" not in env and len(node.args) == 1 and not node.keywords:
         return _py_value(node.args[0], env, at)  # float() of a float64 is the identity
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+        return _py_call(node, env, at)
     if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and isinstance(env.get(node.value.id), _Obs):
         index = node.slice
         if isinstance(index, ast.Constant) and type(index.value) is int:
@@ -479,7 +570,8 @@ def c_act_term(path: Path, inputs: list, assumptions: list | None = None) -> z3.
         raise Unsupported(f"{where}: {fn.decl.name} must take one parameter `const double obs[N]`")
     if _type_names(fn.decl.type.type) != ["double"]:
         raise Unsupported(f"{where}: {fn.decl.name} must return double")
-    env = {params[0].name: _Obs(inputs)}
+    env = {params[0].name: _Obs(inputs),
+           _FUNCTIONS: {"functions": {n.decl.name: n for n in unit.ext if isinstance(n, c_ast.FuncDef)}, "depth": 0}}
     if any(isinstance(n, c_ast.FuncDef) and n.decl.name == "rounded" and _is_identity(n) for n in unit.ext):
         env[_ROUNDED] = True
     return _run(fn.body.block_items or [], env, lambda s, e: _c_stmt(s, e, where), where)
@@ -604,7 +696,28 @@ def _c_value(node, env, at):
     if isinstance(node, c_ast.FuncCall) and isinstance(node.name, c_ast.ID) and node.name.name == "rounded" \
             and env.get(_ROUNDED) and node.args is not None and len(node.args.exprs) == 1:
         return _c_value(node.args.exprs[0], env, at)  # the emitted rounded(p) returns p, already rounded to double
+    if isinstance(node, c_ast.FuncCall) and isinstance(node.name, c_ast.ID):
+        return _c_call(node, env, at)
     raise Unsupported(f"{at}: expression {type(node).__name__} is outside the subset the exporter emits")
+
+
+def _c_call(node, env, at):
+    """A call of a function the file defines, taking and returning doubles, executed inline (its parameters
+    bound to the arguments' terms; a static function sees no locals of the caller)."""
+    scope = env.get(_FUNCTIONS)
+    name = node.name.name
+    fn = scope["functions"].get(name) if scope else None
+    args = node.args.exprs if node.args is not None else []
+    params = (fn.decl.type.args.params if fn.decl.type.args else []) if fn is not None else []
+    if fn is None or name in env or len(params) != len(args) or scope["depth"] >= _MAX_CALL_DEPTH \
+            or _type_names(fn.decl.type.type) != ["double"] or any(_type_names(p.type) != ["double"] for p in params):
+        raise Unsupported(f"{at}: the call {name}() is outside the subset the exporter emits")
+    callee = {p.name: _c_value(x, env, at) for p, x in zip(params, args)}
+    callee[_FUNCTIONS] = dict(scope, depth=scope["depth"] + 1)
+    if env.get(_ROUNDED):
+        callee[_ROUNDED] = True
+    where = f"{at} in {name}()"
+    return _run(fn.body.block_items or [], callee, lambda s, e: _c_stmt(s, e, where), where)
 
 
 _C_COMPARE = {"<": z3.fpLT, "<=": z3.fpLEQ, ">": z3.fpGT, ">=": z3.fpGEQ, "==": z3.fpEQ,
