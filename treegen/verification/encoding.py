@@ -85,7 +85,12 @@ class FeatureTerm:
 
     @property
     def finite(self):
-        return conj(neg(self.nan), neg(self.pinf), neg(self.ninf))
+        """Not NaN and not +-inf (built once per set of class flags: every split of the feature asks for it)."""
+        flags = (self.nan, self.pinf, self.ninf)
+        cached = self.__dict__.get("_finite")
+        if cached is None or any(a is not b for a, b in zip(cached[0], flags)):
+            cached = self.__dict__["_finite"] = (flags, conj(neg(self.nan), neg(self.pinf), neg(self.ninf)))
+        return cached[1]
 
 
 class Box:

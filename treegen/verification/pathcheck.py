@@ -63,15 +63,16 @@ class _Knowledge:
 
     def truth(self, cond):
         """True / False when the path decides cond, else None."""
-        if z3.is_true(cond):
+        key = cond.get_id()
+        if key in self.facts:
+            return self.facts[key]
+        kind, inner = _shape(cond)
+        if kind == z3.Z3_OP_TRUE:
             return True
-        if z3.is_false(cond):
+        if kind == z3.Z3_OP_FALSE:
             return False
-        if cond.get_id() in self.facts:
-            return self.facts[cond.get_id()]
-        kind = cond.decl().kind()
         if kind == z3.Z3_OP_NOT:
-            t = self.truth(cond.children()[0])
+            t = self.truth(inner)
             return None if t is None else not t
         parsed = _comparison(cond)
         if parsed is None:
@@ -99,9 +100,9 @@ class _Knowledge:
 
     def assume(self, cond, value: bool) -> None:
         self.facts[cond.get_id()] = value
-        kind = cond.decl().kind()
+        kind, inner = _shape(cond)
         if kind == z3.Z3_OP_NOT:
-            self.assume(cond.children()[0], not value)
+            self.assume(inner, not value)
             return
         parsed = _comparison(cond)
         if parsed is None:
@@ -132,6 +133,17 @@ _FLIP = {"<=": ">=", "<": ">", ">": "<", ">=": "<="}
 
 
 _PARSED: dict = {}
+_SHAPES: dict = {}
+
+
+def _shape(cond):
+    """(the condition's operator kind, its operand for a NOT), memoised by term id (the term kept with it)."""
+    key = cond.get_id()
+    hit = _SHAPES.get(key)
+    if hit is None:
+        kind = cond.decl().kind() if z3.is_app(cond) else None
+        hit = _SHAPES[key] = (cond, kind, cond.children()[0] if kind == z3.Z3_OP_NOT else None)
+    return hit[1], hit[2]
 
 
 def _comparison(cond):
@@ -411,6 +423,9 @@ def _map_payloads(result, inputs, where):
     return walk(result)
 
 
+_COMPARED: dict = {}  # (operator, term ids) -> (terms, the comparison): the Z3 API builds each only once
+
+
 def _symbolic(v) -> bool:
     return isinstance(v, (z3.ExprRef, _Opaque, _ActValue))
 
@@ -484,6 +499,12 @@ class _PyInterp:
         raise tr.Unsupported(f"{at}: {n!r} is not defined here")
 
     def expr(self, e, env, p, at):
+        t = type(e)  # the two commonest nodes first, by exact type: this is the check's innermost loop
+        if t is ast.Name:
+            n = e.id
+            return env[n] if n in env else self.name(n, env, at)
+        if t is ast.Constant:
+            return e.value
         if isinstance(e, ast.Constant):
             return e.value
         if isinstance(e, ast.Name):
@@ -570,13 +591,24 @@ class _PyInterp:
     def compare(self, op, a, b, at):
         if isinstance(a, z3.FPRef) or isinstance(b, z3.FPRef):
             a, b = self.fp(a, at), self.fp(b, at)
-            fns = {ast.Lt: z3.fpLT, ast.LtE: z3.fpLEQ, ast.Gt: z3.fpGT, ast.GtE: z3.fpGEQ}
-            if type(op) in fns:
-                return fns[type(op)](a, b)
-            if isinstance(op, (ast.Eq, ast.NotEq)) and a.eq(b):  # v == v is false only for NaN
-                isnan = z3.fpIsNaN(a)
-                return isnan if isinstance(op, ast.NotEq) else z3.Not(isnan)
-            raise tr.Unsupported(f"{at}: comparison {type(op).__name__} of computed values is outside the subset")
+            key = (type(op), a.get_id(), b.get_id())
+            hit = _COMPARED.get(key)
+            if hit is None:
+                hit = _COMPARED[key] = (a, b, self._fp_compare(op, a, b, at))
+            return hit[2]
+        return self._plain_compare(op, a, b, at)
+
+    @staticmethod
+    def _fp_compare(op, a, b, at):
+        fns = {ast.Lt: z3.fpLT, ast.LtE: z3.fpLEQ, ast.Gt: z3.fpGT, ast.GtE: z3.fpGEQ}
+        if type(op) in fns:
+            return fns[type(op)](a, b)
+        if isinstance(op, (ast.Eq, ast.NotEq)) and a.eq(b):  # v == v is false only for NaN
+            isnan = z3.fpIsNaN(a)
+            return isnan if isinstance(op, ast.NotEq) else z3.Not(isnan)
+        raise tr.Unsupported(f"{at}: comparison {type(op).__name__} of computed values is outside the subset")
+
+    def _plain_compare(self, op, a, b, at):
         if isinstance(op, (ast.In, ast.NotIn)) and isinstance(b, (dict, tuple, list)) and not _symbolic(a) \
                 and not any(_symbolic(k) for k in b):
             return (a in b) == isinstance(op, ast.In)
@@ -626,14 +658,10 @@ class _PyInterp:
 
 # --- C <prefix>_path -------------------------------------------------------------------------------------------
 def _c_path(path: Path, inputs):
-    from pycparser import c_ast, c_parser
+    from pycparser import c_ast
 
     where = str(path)
-    text = tr._preprocess(path)
-    try:
-        unit = c_parser.CParser().parse(text, filename=where)
-    except Exception as e:
-        raise tr.Unsupported(f"{where}: pycparser cannot read the preprocessed file ({e})") from None
+    _, unit = tr.parse_c(path)
     fns = [n for n in unit.ext if isinstance(n, c_ast.FuncDef) and n.decl.name.endswith("_path")]
     preferred = [n for n in fns if n.decl.name == f"{path.stem}_path"]
     fns = preferred or fns

@@ -108,13 +108,35 @@ class LeafProblem(Problem):
 
 
 class BoundsProblem(LeafProblem):
-    """Some state where the action leaves [low, high]: asked of the whole tree's output term, every leaf included
-    (the loader already keeps leaf values in the action bounds, so the query shows the tree, not that filter)."""
+    """Some state where the action leaves [low, high], decided leaf by leaf: a constant leaf inside the bounds is a
+    fact of the file, a law leaf whose own clip tests keep its value inside them is bounded by its path; only the
+    leaves left over (none, for the tree's own bounds) go to Z3, as the disjunction of their paths."""
 
     def __init__(self, tree: Tree, box, low: float, high: float):
         self.low, self.high = low, high
         super().__init__(tree, box, lambda v: not low <= v <= high, claim=(">=", low))
-        self.bad_leaves = [nd.id for nd in lower_program(tree).leaves if nd.output >= 0 or self.bad_value(nd.value)]
+        program = lower_program(tree)
+        leaves = program.leaves
+        self.bad_leaves = [nd.id for nd in leaves if (nd.output >= 0 and not self._clipped(program, nd))
+                           or (nd.output < 0 and self.bad_value(nd.value))]
+        constants = sum(nd.output < 0 for nd in leaves)
+        self.method = (f"per leaf: {constants} constant leaves checked against [{low!r}, {high!r}] in the file, "
+                       f"{len(leaves) - constants} law leaves bounded by their clip tests, "
+                       f"{len(self.bad_leaves)} leaves left to the query")
+
+    def _clipped(self, program: Program, leaf) -> bool:
+        """The tests on the leaf's own output feature along its path keep that value non-NaN and in [low, high]."""
+        lo, hi, nan_excluded = -math.inf, math.inf, False
+        for k, is_left in program.steps(leaf.id):
+            nd = program.nodes[k]
+            if nd.feature != leaf.output:
+                continue
+            nan_excluded = nan_excluded or (is_left != nd.missing_left)  # NaN took the other side
+            if is_left:  # v <= bound (v < bound when strict)
+                hi = min(hi, nd.bound if not nd.strict else math.nextafter(nd.bound, -math.inf))
+            else:  # v > bound (v >= bound when strict)
+                lo = max(lo, nd.bound if nd.strict else math.nextafter(nd.bound, math.inf))
+        return nan_excluded and self.low <= lo and hi <= self.high
 
     def _bad_at(self, dom, leaf):
         program = _lowered(self.tree)
@@ -125,10 +147,6 @@ class BoundsProblem(LeafProblem):
         if isinstance(dom, FPDomain):
             return z3.Not(z3.And(dom.compare(f, ">=", self.low), dom.compare(f, "<=", self.high)))
         return neg(conj(dom.compare(f, ">=", self.low), dom.compare(f, "<=", self.high)))
-
-    def relaxed(self, dom):
-        out = _terms(dom, self.tree).output()
-        return z3.Not(z3.And(q(self.low, dom.ctx) <= out, out <= q(self.high, dom.ctx)))
 
 
 class PairProblem(Problem):

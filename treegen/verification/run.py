@@ -60,6 +60,8 @@ def check_property(prop: spec_mod.Property, tree: tree_mod.Tree, replayers: Repl
     except EncodingBug as e:
         verdict, note, outcome = "error", str(e), None
     res["verdict"] = verdict
+    if getattr(problem, "method", None):
+        res["method"] = problem.method
     if note:
         res["note"] = note
     if warnings:

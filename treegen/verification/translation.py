@@ -22,6 +22,7 @@ the emitted source pins with #error and FP_CONTRACT pragmas; the report's `assum
 from __future__ import annotations
 
 import ast
+import hashlib
 import math
 import os
 import re
@@ -212,15 +213,49 @@ def lift(term, inputs: list, names, where: str, leaf=None) -> Program:
     return Program(tuple(names), tuple(table.features), tuple(nodes), where)
 
 
+_CONSTANTS: dict = {}  # term id -> (term, value): the term is kept so its id stays its own
+
+
 def _constant(e):
     """The float a ground float64 term stands for, or None (not ground or not float64)."""
-    if not z3.is_fp(e) or e.sort() != F64 or z3.z3util.get_vars(e):
+    key = e.get_id()
+    hit = _CONSTANTS.get(key)
+    if hit is None:
+        hit = _CONSTANTS[key] = (e, _read_constant(e))
+    return hit[1]
+
+
+def _read_constant(e):
+    if not z3.is_fp(e) or e.sort() != F64:
+        return None
+    if z3.is_app_of(e, z3.Z3_OP_FPA_TO_FP) and e.num_args() == 1 and z3.is_bv_value(e.arg(0)):
+        bits = e.arg(0).as_long()  # the form _fp64 builds: a constant read straight from its bits
+        return struct.unpack("<d", struct.pack("<Q", bits))[0]
+    if not _ground(e):
         return None
     v = z3.simplify(e)
     if z3.is_true(z3.simplify(z3.fpIsNaN(v))):
         return math.nan
     bits = z3.simplify(z3.fpToIEEEBV(v)).as_long()
     return struct.unpack("<d", struct.pack("<Q", bits))[0]
+
+
+_GROUND: dict = {}
+
+
+def _ground(e) -> bool:
+    """No uninterpreted constant (an input) inside e (memoised by term id; the term is kept with its answer)."""
+    key = e.get_id()
+    hit = _GROUND.get(key)
+    if hit is None:
+        if z3.is_const(e):
+            answer = e.decl().kind() != z3.Z3_OP_UNINTERPRETED
+        elif z3.is_app(e):
+            answer = all(_ground(c) for c in e.children())
+        else:
+            answer = False
+        hit = _GROUND[key] = (e, answer)
+    return hit[1]
 
 
 def _is_rne(e) -> bool:
@@ -331,10 +366,16 @@ def _read_linear(e, index, memo):
     return None
 
 
+_FP64: dict = {}
+
+
 def _fp64(value: float) -> z3.FPRef:
     """An exact float64 constant (built from its bits, so no decimal parsing is involved)."""
     bits = struct.unpack("<Q", struct.pack("<d", float(value)))[0]
-    return z3.fpBVToFP(z3.BitVecVal(bits, 64), F64)
+    term = _FP64.get(bits)
+    if term is None:
+        term = _FP64[bits] = z3.fpBVToFP(z3.BitVecVal(bits, 64), F64)
+    return term
 
 
 # --- symbolic execution of the emitted subset -------------------------------------------------------------
@@ -547,18 +588,14 @@ def c_act_term(path: Path, inputs: list, assumptions: list | None = None) -> z3.
 
     C is read as ISO C99 with FLT_EVAL_METHOD 0 and no contraction; whether the preprocessed source pins
     contraction off for this compiler is added to `assumptions`."""
-    from pycparser import c_ast, c_parser
+    from pycparser import c_ast
 
     where = str(path)
-    text = _preprocess(path)
+    text, unit = parse_c(path)
     if assumptions is not None:
         pinned = bool(_CONTRACTION_PINS.search(text))
         assumptions.append("C: no fused multiply-add (" + ("pinned by a pragma in the source for this compiler"
                            if pinned else "NOT pinned in the source: compile with -ffp-contract=off") + ")")
-    try:
-        unit = c_parser.CParser().parse(text, filename=where)
-    except Exception as e:  # pycparser raises ParseError and plain errors for odd input
-        raise Unsupported(f"{where}: pycparser cannot read the preprocessed file ({e})") from None
     acts = [n for n in unit.ext if isinstance(n, c_ast.FuncDef) and n.decl.name.endswith("_act")]
     preferred = [n for n in acts if n.decl.name == f"{path.stem}_act"]
     acts = preferred or acts
@@ -588,6 +625,30 @@ def _is_identity(fn) -> bool:
     body = [s for s in (fn.body.block_items or []) if not isinstance(s, c_ast.EmptyStatement)]
     return len(params) == 1 and len(body) == 1 and isinstance(body[0], c_ast.Return) \
         and isinstance(body[0].expr, c_ast.ID) and body[0].expr.name == params[0].name
+
+
+_PARSED_C: dict = {}
+
+
+def parse_c(path: Path):
+    """(preprocessed text, pycparser AST) of a C file, parsed once per content of the file and its folder's
+    headers (act and path are validated from the same parse; pycparser is the slow part on a large export)."""
+    from pycparser import c_parser
+
+    path = Path(path)
+    digest = hashlib.sha256(path.read_bytes())
+    for h in sorted(path.parent.glob("*.h")):
+        digest.update(h.name.encode() + b"\0" + h.read_bytes())
+    key = (str(path.resolve()), digest.hexdigest(), os.environ.get("CC", ""))
+    if key not in _PARSED_C:
+        text = _preprocess(path)
+        try:
+            unit = c_parser.CParser().parse(text, filename=str(path))
+        except Exception as e:  # pycparser raises ParseError and plain errors for odd input
+            raise Unsupported(f"{path}: pycparser cannot read the preprocessed file ({e})") from None
+        _PARSED_C.clear()  # one file at a time: a large AST is not kept for longer than its two checks
+        _PARSED_C[key] = (text, unit)
+    return _PARSED_C[key]
 
 
 def _preprocess(path: Path) -> str:
