@@ -221,3 +221,17 @@ def test_a_law_coefficient_mutant_in_the_exported_code_is_refuted_and_replays(ex
     state = [report["counterexample"]["inputs"][n] for n in INPUTS]
     assert float(act(state)) != float(t.predict([state])[0])  # the compiled / imported mutant really differs
     assert validate_path_function(t, broken, language)["verdict"] == "proved"  # its path is unchanged
+
+
+def test_the_rlimit_budget_grows_with_the_tree_and_ends_a_query_as_unknown_budget():
+    from treegen.verification.query import rlimit_budget
+
+    t, mutant = derived_law_tree(), derived_law_tree(math.nextafter(9.0, 10.0))
+    problem = PairProblem(t, mutant, Box({}, nonfinite=True), 0.0)
+    assert problem.size() == 2 * len(lower_tree(t).nodes)
+    assert rlimit_budget(problem.size()) < rlimit_budget(10 * problem.size())
+    out = decide(problem, z3.Context(), rlimit=1000)  # far below what the first query needs
+    assert out.verdict == "unknown (budget)" and "rlimit" in out.note
+    assert out.queries[0]["rlimit_budget"] == 1000 and out.queries[0]["limit"] == "rlimit"
+    full = decide(problem, z3.Context())
+    assert full.verdict == "refuted" and full.queries[0]["rlimit_budget"] == rlimit_budget(problem.size())

@@ -15,7 +15,7 @@ from treegen.verification.encoding import (Domain, FPDomain, TreeTerms, _lowered
                                            q)
 from treegen.verification.program import Program, program_feature_values
 from treegen.verification.rounding import UNDERFLOW_ERROR, UNIT_ROUNDOFF, hex_float
-from treegen.verification.query import rlimit_count
+from treegen.verification.query import rlimit_budget, rlimit_count
 from treegen.verification.solve import Problem, decide
 
 _OPS = {">": lambda a, b: a > b, ">=": lambda a, b: a >= b, "<": lambda a, b: a < b, "<=": lambda a, b: a <= b}
@@ -342,6 +342,7 @@ def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context, dead
     handle = opt.maximize(value) if above else opt.minimize(value)
     if deadline is not None:
         opt.set("timeout", max(1, int((deadline - time.perf_counter()) * 1000)))
+    opt.set("rlimit", rlimit_budget(base.size()))
     t0 = time.perf_counter()
     before = rlimit_count(opt)
     result = opt.check()

@@ -17,6 +17,14 @@ def rlimit_count(solver) -> int:
 
 
 BUDGET_REASON = "budget"  # reason_unknown of a query stopped by the property's time budget
+RLIMIT_BASE = 50_000_000  # Z3 resource units any query may spend (about 10-20 s of solving on a 2-core machine)
+RLIMIT_PER_NODE = 200_000  # and this many more per node of the programs it is about
+
+
+def rlimit_budget(nodes: int) -> int:
+    """The resource budget of one query about programs with this many nodes in all: it grows with the tree, so a
+    deep tree's queries are not cut off by a limit sized for a small one (the time budget still bounds them)."""
+    return RLIMIT_BASE + RLIMIT_PER_NODE * max(0, int(nodes))
 
 
 def run_query(solver, role: str, deadline: float | None = None, assumptions=(),
@@ -37,7 +45,7 @@ def run_query(solver, role: str, deadline: float | None = None, assumptions=(),
         solver.set("timeout", max(1, int(left * 1000)))
     before = rlimit_count(solver)
     if rlimit is not None:
-        solver.set("rlimit", before + int(rlimit))  # Z3's limit is on the solver's running count
+        solver.set("rlimit", int(rlimit))  # Z3 counts the limit per check (measured: a second check gets it anew)
         record["rlimit_budget"] = int(rlimit)
     t0 = time.perf_counter()
     result = solver.check(*assumptions)
@@ -47,5 +55,7 @@ def run_query(solver, role: str, deadline: float | None = None, assumptions=(),
         reason = solver.reason_unknown()
         over = deadline is not None and time.perf_counter() >= deadline - 0.005
         spent = rlimit is not None and record["rlimit"] >= int(rlimit)
-        record["reason"] = BUDGET_REASON if over or spent or reason in ("timeout", "canceled", "max. resource limit exceeded") else reason
+        record["reason"] = BUDGET_REASON if over or spent or reason in ("timeout", "canceled") else reason
+        if record["reason"] == BUDGET_REASON:
+            record["limit"] = "rlimit" if spent and not over else "time"
     return record, (solver.model() if result == z3.sat else None)

@@ -10,7 +10,7 @@ import numpy as np
 import z3
 
 from treegen.verification.encoding import Domain, FPDomain, as_z3, bit_blasting_solver
-from treegen.verification.query import BUDGET_REASON, run_query
+from treegen.verification.query import BUDGET_REASON, rlimit_budget, run_query
 
 MAX_REFINEMENTS = 256  # blocked spurious cases before giving up as unknown
 
@@ -50,6 +50,13 @@ class Problem:
         """Does this action at this state violate the property (for replays through exported code too)?"""
         raise NotImplementedError
 
+    def size(self) -> int:
+        """Nodes of the programs the problem is about (the tree, and the other side of a comparison)."""
+        from treegen.verification.properties import lower_program
+
+        return sum(len(lower_program(t).nodes) for t in (getattr(self, "tree", None), getattr(self, "other", None))
+                   if t is not None)
+
     def case_of_state(self, state) -> tuple | None:
         """The case a float64 state falls in (for a report), or None where the problem does not say."""
         return None
@@ -77,12 +84,14 @@ EXACT_CASE_CAP_S = 3.0  # the first exact query of a case; a case that needs lon
 def decide(problem: Problem, ctx: z3.Context, deadline: float | None = None, rlimit: int | None = None) -> Outcome:
     """Proved if the relaxed query is UNSAT; refuted with the first candidate that replays; unknown otherwise
     (unknown (budget) when the deadline, a time.perf_counter() value, passes first, or a query spends more than
-    rlimit of Z3's resource count).
+    rlimit of Z3's resource count: by default query.rlimit_budget of the problem's size).
 
     A spurious relaxed case whose exact query does not finish within EXACT_CASE_CAP_S is deferred: set aside
     under an assumption literal so the search goes on to other cases (one of them may give a witness that
     replays); deferred cases get the rest of the budget only when nothing else is left, and the property is
     proved only once each of them is shown empty."""
+    if rlimit is None:
+        rlimit = rlimit_budget(problem.size())
     dom = Domain(ctx, problem.inputs, problem.box, "relaxed")
     violation = problem.relaxed(dom)
     solver = _solver(ctx, dom, violation)
@@ -252,7 +261,9 @@ def _ulp_step(b: np.int64, d: int) -> np.int64:
 def _unknown(out: Outcome, record: dict, where: str) -> Outcome:
     if record.get("reason") == BUDGET_REASON:
         out.verdict = "unknown (budget)"
-        out.note = f"the time budget ran out{where} after {len(out.queries)} queries"
+        what = (f"the rlimit budget ({record.get('rlimit_budget')} of Z3's resource units, scaled with the tree)"
+                if record.get("limit") == "rlimit" else "the time budget")
+        out.note = f"{what} ran out{where} after {len(out.queries)} queries"
     else:
         out.note = f"Z3 answered unknown{where}: {record.get('reason')}"
     return out
