@@ -173,6 +173,7 @@ class _Path:
     def __init__(self, know: _Knowledge):
         self.know = know
         self.forks = [0]
+        self.resume = None  # (run_from, env): how to run this path again from its latest loop head
 
     def concrete(self, value) -> bool:
         """A Python bool for a condition, raising _Fork where the inputs decide it and the path does not."""
@@ -194,6 +195,10 @@ def _explore(run_from, env, know, budget) -> object:
         budget[0] += 1
         if budget[0] > MAX_FORKS:
             raise tr.Unsupported("the path function forks more than the check allows") from None
+        if path.resume is not None:
+            # both sides go on from the start of the loop iteration that forked (the interpreter's snapshot there):
+            # everything before it was decided under less knowledge, so it runs the same with more
+            run_from, env = path.resume
         taken = []
         for value in (True, False):
             k = know.copy()
@@ -205,6 +210,8 @@ def _explore(run_from, env, know, budget) -> object:
 def _snapshot(v):
     """A copy of the mutable containers of an environment; numbers, strings and Z3 terms are shared."""
     if isinstance(v, dict):
+        if not any(isinstance(x, (dict, list, _CArray)) for x in v.values()):
+            return dict(v)
         return {k: _snapshot(x) for k, x in v.items()}
     if isinstance(v, list):
         return [_snapshot(x) for x in v]
@@ -392,7 +399,7 @@ def _python_explain(path: Path, inputs):
     env = {fn.args.args[0].arg: tr._Obs(inputs)}
 
     def run(env_, p):
-        return py.call_body(fn.body, env_, p)
+        return py.run_top(fn.body, env_, p)
 
     result = _explore(run, env, _Knowledge(), [0])
     return _map_payloads(result, inputs, where), "explain"
@@ -444,6 +451,29 @@ class _PyInterp:
     def call_body(self, body, env, p):
         try:
             self.block(body, env, p)
+        except _Return as r:
+            return r.value
+        raise tr.Unsupported(f"{self.where}: a path through the function ends without returning")
+
+    def run_top(self, body, env, p, start: int = 0, steps: int = 0):
+        """The explored function's body from statement `start`; at the head of each iteration of a top-level
+        while loop the path records how to run again from there (p.resume), so a fork does not replay the walk."""
+        try:
+            for i in range(start, len(body)):
+                s = body[i]
+                if not (isinstance(s, ast.While) and not s.orelse):
+                    self.stmt(s, env, p)
+                    continue
+                at = f"{self.where}:{s.lineno}"
+                while True:
+                    p.resume = (lambda e, q, i=i, n=steps: self.run_top(body, e, q, i, n)), _snapshot(env)
+                    if not p.concrete(self.expr(s.test, env, p, at)):
+                        break
+                    steps += 1
+                    if steps > 10_000:
+                        raise tr.Unsupported(f"{at}: the loop does not end within 10000 steps")
+                    self.block(s.body, env, p)
+                steps = 0
         except _Return as r:
             return r.value
         raise tr.Unsupported(f"{self.where}: a path through the function ends without returning")
@@ -694,12 +724,14 @@ def _c_path(path: Path, inputs):
                      for n in unit.ext)
     env = {params[0].name: tr._Obs(inputs), params[1].name: _CArray(out_size)}
 
-    def run(env_, p):
-        n = ci.call_body(fn.body.block_items or [], env_, p)
+    def payload(n, env_):
         arr = env_[params[1].name]
         if type(n) is not int or not 0 <= n <= arr.size:
             return ("bad count", repr(n))
         return tuple(arr.items[:n])
+
+    def run(env_, p):
+        return ci.run_top(fn.body.block_items or [], env_, p, payload)
 
     return _explore(run, env, _Knowledge(), [0]), fn.decl.name
 
@@ -741,6 +773,32 @@ class _CRef:
 class _CInterp:
     def __init__(self, globals_, where):
         self.globals, self.where = globals_, where
+
+    def run_top(self, items, env, p, finish, start: int = 0, steps: int = 0):
+        """finish(returned value, env) of the function body from statement `start`; at the head of each iteration
+        of a top-level while loop the path records how to run again from there (as _PyInterp.run_top)."""
+        from pycparser import c_ast
+
+        try:
+            for i in range(start, len(items)):
+                s = items[i]
+                if not isinstance(s, c_ast.While):
+                    self.stmt(s, env, p)
+                    continue
+                at = f"{self.where}:{s.coord.line if s.coord else '?'}"
+                body = s.stmt.block_items or [] if isinstance(s.stmt, c_ast.Compound) else [s.stmt]
+                while True:
+                    p.resume = (lambda e, q, i=i, n=steps: self.run_top(items, e, q, finish, i, n)), _snapshot(env)
+                    if not p.concrete(self.expr(s.cond, env, p, at)):
+                        break
+                    steps += 1
+                    if steps > 10_000:
+                        raise tr.Unsupported(f"{at}: the loop does not end within 10000 steps")
+                    self.block(body, env, p)
+                steps = 0
+        except _Return as r:
+            return finish(r.value, env)
+        raise tr.Unsupported(f"{self.where}: a path through the function ends without returning")
 
     def call_body(self, items, env, p):
         try:
