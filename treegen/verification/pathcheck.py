@@ -36,6 +36,17 @@ class _Opaque:
     """A value the check does not follow (rule text built with %)."""
 
 
+class _ActValue:
+    """What explain's act(obs) returns: the action, which the act property of the same file proves equal to the
+    tree's; explain's leaf value for an affine leaf is checked to be exactly this call."""
+
+    def __repr__(self) -> str:
+        return "act(obs)"
+
+
+ACT_VALUE = "act(obs)"
+
+
 class _Knowledge:
     """What a path has taken as given about symbolic values: per comparison its truth, per value NaN or an interval."""
 
@@ -52,15 +63,16 @@ class _Knowledge:
 
     def truth(self, cond):
         """True / False when the path decides cond, else None."""
-        if z3.is_true(cond):
+        key = cond.get_id()
+        if key in self.facts:
+            return self.facts[key]
+        kind, inner = _shape(cond)
+        if kind == z3.Z3_OP_TRUE:
             return True
-        if z3.is_false(cond):
+        if kind == z3.Z3_OP_FALSE:
             return False
-        if cond.get_id() in self.facts:
-            return self.facts[cond.get_id()]
-        kind = cond.decl().kind()
         if kind == z3.Z3_OP_NOT:
-            t = self.truth(cond.children()[0])
+            t = self.truth(inner)
             return None if t is None else not t
         parsed = _comparison(cond)
         if parsed is None:
@@ -88,9 +100,9 @@ class _Knowledge:
 
     def assume(self, cond, value: bool) -> None:
         self.facts[cond.get_id()] = value
-        kind = cond.decl().kind()
+        kind, inner = _shape(cond)
         if kind == z3.Z3_OP_NOT:
-            self.assume(cond.children()[0], not value)
+            self.assume(inner, not value)
             return
         parsed = _comparison(cond)
         if parsed is None:
@@ -121,6 +133,17 @@ _FLIP = {"<=": ">=", "<": ">", ">": "<", ">=": "<="}
 
 
 _PARSED: dict = {}
+_SHAPES: dict = {}
+
+
+def _shape(cond):
+    """(the condition's operator kind, its operand for a NOT), memoised by term id (the term kept with it)."""
+    key = cond.get_id()
+    hit = _SHAPES.get(key)
+    if hit is None:
+        kind = cond.decl().kind() if z3.is_app(cond) else None
+        hit = _SHAPES[key] = (cond, kind, cond.children()[0] if kind == z3.Z3_OP_NOT else None)
+    return hit[1], hit[2]
 
 
 def _comparison(cond):
@@ -150,6 +173,7 @@ class _Path:
     def __init__(self, know: _Knowledge):
         self.know = know
         self.forks = [0]
+        self.resume = None  # (run_from, env): how to run this path again from its latest loop head
 
     def concrete(self, value) -> bool:
         """A Python bool for a condition, raising _Fork where the inputs decide it and the path does not."""
@@ -171,6 +195,10 @@ def _explore(run_from, env, know, budget) -> object:
         budget[0] += 1
         if budget[0] > MAX_FORKS:
             raise tr.Unsupported("the path function forks more than the check allows") from None
+        if path.resume is not None:
+            # both sides go on from the start of the loop iteration that forked (the interpreter's snapshot there):
+            # everything before it was decided under less knowledge, so it runs the same with more
+            run_from, env = path.resume
         taken = []
         for value in (True, False):
             k = know.copy()
@@ -182,6 +210,8 @@ def _explore(run_from, env, know, budget) -> object:
 def _snapshot(v):
     """A copy of the mutable containers of an environment; numbers, strings and Z3 terms are shared."""
     if isinstance(v, dict):
+        if not any(isinstance(x, (dict, list, _CArray)) for x in v.values()):
+            return dict(v)
         return {k: _snapshot(x) for k, x in v.items()}
     if isinstance(v, list):
         return [_snapshot(x) for x in v]
@@ -335,7 +365,7 @@ def validate_path_function(tree, path, language: str, budget_s: float | None = t
         def expected(steps, leaf):
             return tuple((k, names[t.nodes[k].feature], t.nodes[k].threshold,
                           "left" if (t.nodes[k].missing_left if test == "missing" else test == "<=") else "right",
-                          test) for k, test in steps) + ((leaf.id, leaf.value),)
+                          test) for k, test in steps) + ((leaf.id, ACT_VALUE if leaf.is_affine else leaf.value),)
         ref = tree_path_program(t, expected, numbering)
     else:
         result, fn = _c_path(path, inputs)
@@ -369,7 +399,7 @@ def _python_explain(path: Path, inputs):
     env = {fn.args.args[0].arg: tr._Obs(inputs)}
 
     def run(env_, p):
-        return py.call_body(fn.body, env_, p)
+        return py.run_top(fn.body, env_, p)
 
     result = _explore(run, env, _Knowledge(), [0])
     return _map_payloads(result, inputs, where), "explain"
@@ -400,6 +430,13 @@ def _map_payloads(result, inputs, where):
     return walk(result)
 
 
+_COMPARED: dict = {}  # (operator, term ids) -> (terms, the comparison): the Z3 API builds each only once
+
+
+def _symbolic(v) -> bool:
+    return isinstance(v, (z3.ExprRef, _Opaque, _ActValue))
+
+
 class _Return(Exception):
     def __init__(self, value):
         self.value = value
@@ -414,6 +451,29 @@ class _PyInterp:
     def call_body(self, body, env, p):
         try:
             self.block(body, env, p)
+        except _Return as r:
+            return r.value
+        raise tr.Unsupported(f"{self.where}: a path through the function ends without returning")
+
+    def run_top(self, body, env, p, start: int = 0, steps: int = 0):
+        """The explored function's body from statement `start`; at the head of each iteration of a top-level
+        while loop the path records how to run again from there (p.resume), so a fork does not replay the walk."""
+        try:
+            for i in range(start, len(body)):
+                s = body[i]
+                if not (isinstance(s, ast.While) and not s.orelse):
+                    self.stmt(s, env, p)
+                    continue
+                at = f"{self.where}:{s.lineno}"
+                while True:
+                    p.resume = (lambda e, q, i=i, n=steps: self.run_top(body, e, q, i, n)), _snapshot(env)
+                    if not p.concrete(self.expr(s.test, env, p, at)):
+                        break
+                    steps += 1
+                    if steps > 10_000:
+                        raise tr.Unsupported(f"{at}: the loop does not end within 10000 steps")
+                    self.block(s.body, env, p)
+                steps = 0
         except _Return as r:
             return r.value
         raise tr.Unsupported(f"{self.where}: a path through the function ends without returning")
@@ -469,6 +529,12 @@ class _PyInterp:
         raise tr.Unsupported(f"{at}: {n!r} is not defined here")
 
     def expr(self, e, env, p, at):
+        t = type(e)  # the two commonest nodes first, by exact type: this is the check's innermost loop
+        if t is ast.Name:
+            n = e.id
+            return env[n] if n in env else self.name(n, env, at)
+        if t is ast.Constant:
+            return e.value
         if isinstance(e, ast.Constant):
             return e.value
         if isinstance(e, ast.Name):
@@ -487,6 +553,8 @@ class _PyInterp:
             if isinstance(base, tr._Obs):
                 return base.at(index, at)
             if isinstance(base, (tuple, list)) and type(index) is int and -len(base) <= index < len(base):
+                return base[index]
+            if isinstance(base, dict) and not _symbolic(index) and index in base:
                 return base[index]
             raise tr.Unsupported(f"{at}: subscript {index!r} of {type(base).__name__} is outside the emitted subset")
         if isinstance(e, ast.IfExp):
@@ -523,7 +591,25 @@ class _PyInterp:
             raise tr.Unsupported(f"{at}: operator {type(e.op).__name__} here is outside the emitted subset")
         if isinstance(e, ast.Call) and not e.keywords:
             return self.call(e, env, p, at)
+        if isinstance(e, (ast.ListComp, ast.GeneratorExp)):
+            return self.comprehension(e, env, p, at)
         raise tr.Unsupported(f"{at}: expression {type(e).__name__} is outside the emitted subset")
+
+    def comprehension(self, e, env, p, at):
+        """[elt for target in table if ...] over a concrete table (explain's law terms), in its own scope."""
+        if len(e.generators) != 1 or e.generators[0].is_async:
+            raise tr.Unsupported(f"{at}: a comprehension with {len(e.generators)} generators is outside the subset")
+        gen = e.generators[0]
+        table = self.expr(gen.iter, env, p, at)
+        if not isinstance(table, (tuple, list)):
+            raise tr.Unsupported(f"{at}: a comprehension over {type(table).__name__} is outside the emitted subset")
+        out = []
+        for item in table:
+            inner = dict(env)
+            self.assign(gen.target, item, inner, at)
+            if all(p.concrete(self.expr(c, inner, p, at)) for c in gen.ifs):
+                out.append(self.expr(e.elt, inner, p, at))
+        return out
 
     def fp(self, v, at):
         if isinstance(v, z3.FPRef):
@@ -535,13 +621,27 @@ class _PyInterp:
     def compare(self, op, a, b, at):
         if isinstance(a, z3.FPRef) or isinstance(b, z3.FPRef):
             a, b = self.fp(a, at), self.fp(b, at)
-            fns = {ast.Lt: z3.fpLT, ast.LtE: z3.fpLEQ, ast.Gt: z3.fpGT, ast.GtE: z3.fpGEQ}
-            if type(op) in fns:
-                return fns[type(op)](a, b)
-            if isinstance(op, (ast.Eq, ast.NotEq)) and a.eq(b):  # v == v is false only for NaN
-                isnan = z3.fpIsNaN(a)
-                return isnan if isinstance(op, ast.NotEq) else z3.Not(isnan)
-            raise tr.Unsupported(f"{at}: comparison {type(op).__name__} of computed values is outside the subset")
+            key = (type(op), a.get_id(), b.get_id())
+            hit = _COMPARED.get(key)
+            if hit is None:
+                hit = _COMPARED[key] = (a, b, self._fp_compare(op, a, b, at))
+            return hit[2]
+        return self._plain_compare(op, a, b, at)
+
+    @staticmethod
+    def _fp_compare(op, a, b, at):
+        fns = {ast.Lt: z3.fpLT, ast.LtE: z3.fpLEQ, ast.Gt: z3.fpGT, ast.GtE: z3.fpGEQ}
+        if type(op) in fns:
+            return fns[type(op)](a, b)
+        if isinstance(op, (ast.Eq, ast.NotEq)) and a.eq(b):  # v == v is false only for NaN
+            isnan = z3.fpIsNaN(a)
+            return isnan if isinstance(op, ast.NotEq) else z3.Not(isnan)
+        raise tr.Unsupported(f"{at}: comparison {type(op).__name__} of computed values is outside the subset")
+
+    def _plain_compare(self, op, a, b, at):
+        if isinstance(op, (ast.In, ast.NotIn)) and isinstance(b, (dict, tuple, list)) and not _symbolic(a) \
+                and not any(_symbolic(k) for k in b):
+            return (a in b) == isinstance(op, ast.In)
         fns = {ast.Lt: lambda x, y: x < y, ast.LtE: lambda x, y: x <= y, ast.Gt: lambda x, y: x > y,
                ast.GtE: lambda x, y: x >= y, ast.Eq: lambda x, y: x == y, ast.NotEq: lambda x, y: x != y}
         if type(op) in fns and not isinstance(a, _Opaque) and not isinstance(b, _Opaque):
@@ -558,6 +658,25 @@ class _PyInterp:
         if isinstance(f, ast.Name) and f.id == "float" and len(e.args) == 1 and "float" not in env:
             v = self.expr(e.args[0], env, p, at)
             return v if isinstance(v, z3.FPRef) else float(v)
+        if isinstance(f, ast.Name) and f.id == "act" and "act" not in env and len(e.args) == 1 \
+                and isinstance(self.expr(e.args[0], env, p, at), tr._Obs):
+            return _ActValue()  # the act property of this file proves act(obs) equal to the tree's action
+        if isinstance(f, ast.Name) and f.id in ("str", "repr", "abs") and f.id not in env and len(e.args) == 1:
+            v = self.expr(e.args[0], env, p, at)
+            if f.id == "abs" and type(v) in (int, float):
+                return abs(v)
+            if f.id == "abs" and isinstance(v, z3.FPRef):
+                return z3.fpAbs(v)
+            if f.id != "abs" and type(v) in (int, float, str, bool):
+                return str(v) if f.id == "str" else repr(v)
+            if f.id != "abs":
+                return _Opaque()  # text of a computed value: rule text only
+        if isinstance(f, ast.Attribute) and f.attr in ("startswith", "join") and len(e.args) == 1:
+            target, arg = self.expr(f.value, env, p, at), self.expr(e.args[0], env, p, at)
+            if isinstance(target, str) and f.attr == "startswith" and isinstance(arg, str):
+                return target.startswith(arg)
+            if isinstance(target, str) and f.attr == "join" and isinstance(arg, (list, tuple)):
+                return target.join(arg) if all(isinstance(x, str) for x in arg) else _Opaque()
         if isinstance(f, ast.Name) and f.id in self.functions and f.id not in env:
             fn = self.functions[f.id]
             if len(fn.args.args) != len(e.args):
@@ -569,14 +688,10 @@ class _PyInterp:
 
 # --- C <prefix>_path -------------------------------------------------------------------------------------------
 def _c_path(path: Path, inputs):
-    from pycparser import c_ast, c_parser
+    from pycparser import c_ast
 
     where = str(path)
-    text = tr._preprocess(path)
-    try:
-        unit = c_parser.CParser().parse(text, filename=where)
-    except Exception as e:
-        raise tr.Unsupported(f"{where}: pycparser cannot read the preprocessed file ({e})") from None
+    _, unit = tr.parse_c(path)
     fns = [n for n in unit.ext if isinstance(n, c_ast.FuncDef) and n.decl.name.endswith("_path")]
     preferred = [n for n in fns if n.decl.name == f"{path.stem}_path"]
     fns = preferred or fns
@@ -609,12 +724,14 @@ def _c_path(path: Path, inputs):
                      for n in unit.ext)
     env = {params[0].name: tr._Obs(inputs), params[1].name: _CArray(out_size)}
 
-    def run(env_, p):
-        n = ci.call_body(fn.body.block_items or [], env_, p)
+    def payload(n, env_):
         arr = env_[params[1].name]
         if type(n) is not int or not 0 <= n <= arr.size:
             return ("bad count", repr(n))
         return tuple(arr.items[:n])
+
+    def run(env_, p):
+        return ci.run_top(fn.body.block_items or [], env_, p, payload)
 
     return _explore(run, env, _Knowledge(), [0]), fn.decl.name
 
@@ -656,6 +773,32 @@ class _CRef:
 class _CInterp:
     def __init__(self, globals_, where):
         self.globals, self.where = globals_, where
+
+    def run_top(self, items, env, p, finish, start: int = 0, steps: int = 0):
+        """finish(returned value, env) of the function body from statement `start`; at the head of each iteration
+        of a top-level while loop the path records how to run again from there (as _PyInterp.run_top)."""
+        from pycparser import c_ast
+
+        try:
+            for i in range(start, len(items)):
+                s = items[i]
+                if not isinstance(s, c_ast.While):
+                    self.stmt(s, env, p)
+                    continue
+                at = f"{self.where}:{s.coord.line if s.coord else '?'}"
+                body = s.stmt.block_items or [] if isinstance(s.stmt, c_ast.Compound) else [s.stmt]
+                while True:
+                    p.resume = (lambda e, q, i=i, n=steps: self.run_top(items, e, q, finish, i, n)), _snapshot(env)
+                    if not p.concrete(self.expr(s.cond, env, p, at)):
+                        break
+                    steps += 1
+                    if steps > 10_000:
+                        raise tr.Unsupported(f"{at}: the loop does not end within 10000 steps")
+                    self.block(body, env, p)
+                steps = 0
+        except _Return as r:
+            return finish(r.value, env)
+        raise tr.Unsupported(f"{self.where}: a path through the function ends without returning")
 
     def call_body(self, items, env, p):
         try:

@@ -13,9 +13,9 @@ from treegen.tree import Feature, Tree, feature_values
 from treegen.verification import spec as spec_mod
 from treegen.verification.encoding import (Domain, FPDomain, TreeTerms, _lowered, as_z3, conj, disj, neg, numeral,
                                            q)
-from treegen.verification.program import Program
+from treegen.verification.program import Program, program_feature_values
 from treegen.verification.rounding import UNDERFLOW_ERROR, UNIT_ROUNDOFF, hex_float
-from treegen.verification.query import rlimit_count
+from treegen.verification.query import rlimit_budget, rlimit_count
 from treegen.verification.solve import Problem, decide
 
 _OPS = {">": lambda a, b: a > b, ">=": lambda a, b: a >= b, "<": lambda a, b: a < b, "<=": lambda a, b: a <= b}
@@ -35,7 +35,7 @@ def lower_program(tree) -> Program:
 
 def feature_value(feature: Feature, state) -> float:
     """The float64 value treegen.tree computes for a feature at one state."""
-    return float(feature_values([feature], np.asarray([state], dtype=np.float64))[0, 0])
+    return float(program_feature_values([feature], np.asarray([state], dtype=np.float64))[0, 0])
 
 
 def _program(dom, tree):
@@ -88,6 +88,16 @@ class LeafProblem(Problem):
                                                         as_z3(self._bad_at(dom, leaf), dom.ctx)])
         return conj(self._cond(dom), _terms(dom, self.tree).path(leaf), self._bad_at(dom, leaf))
 
+    def violated_many(self, states):
+        outputs = self.tree.predict(states)
+        bad = np.array([bool(self.bad_value(float(o))) for o in outputs], dtype=bool)
+        if self.condition is not None:
+            f, op, c = self.condition
+            v = program_feature_values([f], np.asarray(states, dtype=np.float64))[:, 0]
+            with np.errstate(invalid="ignore"):
+                bad &= ~np.isnan(v) & _OPS[op](v, c)
+        return bad
+
     def violated_output(self, state, output) -> bool:
         if self.condition is not None:
             f, op, c = self.condition
@@ -98,13 +108,35 @@ class LeafProblem(Problem):
 
 
 class BoundsProblem(LeafProblem):
-    """Some state where the action leaves [low, high]: asked of the whole tree's output term, every leaf included
-    (the loader already keeps leaf values in the action bounds, so the query shows the tree, not that filter)."""
+    """Some state where the action leaves [low, high], decided leaf by leaf: a constant leaf inside the bounds is a
+    fact of the file, a law leaf whose own clip tests keep its value inside them is bounded by its path; only the
+    leaves left over (none, for the tree's own bounds) go to Z3, as the disjunction of their paths."""
 
     def __init__(self, tree: Tree, box, low: float, high: float):
         self.low, self.high = low, high
         super().__init__(tree, box, lambda v: not low <= v <= high, claim=(">=", low))
-        self.bad_leaves = [nd.id for nd in lower_program(tree).leaves if nd.output >= 0 or self.bad_value(nd.value)]
+        program = lower_program(tree)
+        leaves = program.leaves
+        self.bad_leaves = [nd.id for nd in leaves if (nd.output >= 0 and not self._clipped(program, nd))
+                           or (nd.output < 0 and self.bad_value(nd.value))]
+        constants = sum(nd.output < 0 for nd in leaves)
+        self.method = (f"per leaf: {constants} constant leaves checked against [{low!r}, {high!r}] in the file, "
+                       f"{len(leaves) - constants} law leaves bounded by their clip tests, "
+                       f"{len(self.bad_leaves)} leaves left to the query")
+
+    def _clipped(self, program: Program, leaf) -> bool:
+        """The tests on the leaf's own output feature along its path keep that value non-NaN and in [low, high]."""
+        lo, hi, nan_excluded = -math.inf, math.inf, False
+        for k, is_left in program.steps(leaf.id):
+            nd = program.nodes[k]
+            if nd.feature != leaf.output:
+                continue
+            nan_excluded = nan_excluded or (is_left != nd.missing_left)  # NaN took the other side
+            if is_left:  # v <= bound (v < bound when strict)
+                hi = min(hi, nd.bound if not nd.strict else math.nextafter(nd.bound, -math.inf))
+            else:  # v > bound (v >= bound when strict)
+                lo = max(lo, nd.bound if nd.strict else math.nextafter(nd.bound, math.inf))
+        return nan_excluded and self.low <= lo and hi <= self.high
 
     def _bad_at(self, dom, leaf):
         program = _lowered(self.tree)
@@ -115,10 +147,6 @@ class BoundsProblem(LeafProblem):
         if isinstance(dom, FPDomain):
             return z3.Not(z3.And(dom.compare(f, ">=", self.low), dom.compare(f, "<=", self.high)))
         return neg(conj(dom.compare(f, ">=", self.low), dom.compare(f, "<=", self.high)))
-
-    def relaxed(self, dom):
-        out = _terms(dom, self.tree).output()
-        return z3.Not(z3.And(q(self.low, dom.ctx) <= out, out <= q(self.high, dom.ctx)))
 
 
 class PairProblem(Problem):
@@ -144,15 +172,19 @@ class PairProblem(Problem):
         if isinstance(dom, FPDomain):
             pa, pb = _lowered_any(self.tree), _lowered_any(self.other)
             va, vb = dom.leaf_value(pa, a), dom.leaf_value(pb, b)
+            far = z3.Not(z3.fpEQ(va, vb, dom.ctx)) if self.tol == 0 else _far_fp(dom, va, vb, self.tol)
             differ = z3.Or(z3.fpIsNaN(va, dom.ctx), z3.fpIsNaN(vb, dom.ctx), z3.fpIsInf(va, dom.ctx),
-                           z3.fpIsInf(vb, dom.ctx), _far_fp(dom, va, vb, self.tol))
+                           z3.fpIsInf(vb, dom.ctx), far)
             return z3.And(dom.path(pa, a) + dom.path(pb, b) + [differ])
         ta, tb = _terms(dom, self.tree), _terms(dom, self.other)
         d = ta.leaf_value(a) - tb.leaf_value(b)
         tol = q(self.tol, dom.ctx)
         return conj(ta.path(a), tb.path(b), z3.Or(d > tol, d < -tol))
 
-    mixes_reals = True
+    @property
+    def mixes_reals(self) -> bool:
+        """A zero tolerance is an FP equality, so the exact case query stays pure floating point (bit-blasted)."""
+        return self.tol != 0
 
     def violated_many(self, states):
         ours = self.tree.predict(states)
@@ -310,6 +342,7 @@ def certify_threshold(prop: spec_mod.Property, tree: Tree, ctx: z3.Context, dead
     handle = opt.maximize(value) if above else opt.minimize(value)
     if deadline is not None:
         opt.set("timeout", max(1, int((deadline - time.perf_counter()) * 1000)))
+    opt.set("rlimit", rlimit_budget(base.size()))
     t0 = time.perf_counter()
     before = rlimit_count(opt)
     result = opt.check()
