@@ -52,9 +52,10 @@ class Problem:
 
     def size(self) -> int:
         """Nodes of the programs the problem is about (the tree, and the other side of a comparison)."""
-        from treegen.verification.properties import lower_program
+        from treegen.verification.encoding import _lowered
+        from treegen.verification.program import Program
 
-        return sum(len(lower_program(t).nodes) for t in (getattr(self, "tree", None), getattr(self, "other", None))
+        return sum(len((t if isinstance(t, Program) else _lowered(t)).nodes) for t in (getattr(self, "tree", None), getattr(self, "other", None))
                    if t is not None)
 
     def case_of_state(self, state) -> tuple | None:
