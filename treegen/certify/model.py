@@ -22,6 +22,7 @@ class Plant:
 
     linear: LinearPlant
     mujoco: MujocoPlant
+    equations: object = None  # treegen.certify.dynamics.CartPole, for a proved W
 
     @classmethod
     def build(cls, eps: float = 1e-6) -> "Plant":

@@ -116,8 +116,8 @@ def _split_generator(ctrl: Controller, Z: Zonotope, idx: list[int]) -> int:
     return int(np.argmax(score)) if score.any() else int(np.argmax(np.abs(Z.G).sum(axis=0)))
 
 
-def _successor(ctrl: Controller, plant, Z: Zonotope, idx: list[int]) -> Zonotope:
-    """The image of Z under the pieces idx: one law, plus an interval on how far the others' forces differ from it."""
+def _law(ctrl: Controller, Z: Zonotope, idx: list[int]):
+    """One piece's law for all of Z, and the interval [dlo, dhi] holding every piece's force minus it."""
     ref = ctrl.pieces[idx[0]]
     for i in idx:  # prefer a linear piece as reference: it keeps the feedback's contraction
         if not ctrl.pieces[i].is_constant:
@@ -129,6 +129,12 @@ def _successor(ctrl: Controller, plant, Z: Zonotope, idx: list[int]) -> Zonotope
         lo, hi = Z.range_of(pc.k - ref.k)
         dlo = min(dlo, lo + pc.b - ref.b - pc.u_err)
         dhi = max(dhi, hi + pc.b - ref.b + pc.u_err)
+    return ref, dlo, dhi
+
+
+def _successor(ctrl: Controller, plant, Z: Zonotope, idx: list[int]) -> Zonotope:
+    """The image of Z under the pieces idx: one law, plus an interval on how far the others' forces differ from it."""
+    ref, dlo, dhi = _law(ctrl, Z, idx)
     M = plant.A + np.outer(plant.B, ref.k)
     c = M @ Z.c + plant.c + plant.B * (ref.b + (dlo + dhi) / 2)
     G = np.hstack([M @ Z.G, (plant.B * (dhi - dlo) / 2)[:, None]])
@@ -155,8 +161,11 @@ class ReachResult:
 
 
 def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safety: float, samples: int, rng,
-          max_sets: int = 64, max_splits: int = 6, deadline: float = np.inf, extra_w=None) -> ReachResult:
-    """Propagate the box [lo, hi] for `steps` steps; proved when every set keeps |theta| <= theta_limit."""
+          max_sets: int = 64, max_splits: int = 6, deadline: float = np.inf, extra_w=None,
+          equations=None) -> ReachResult:
+    """Propagate the box [lo, hi] for `steps` steps; proved when every set keeps |theta| <= theta_limit.
+
+    With `equations` (dynamics.CartPole) W is proved per set over its box; without, sampled per step."""
     t0 = time.monotonic()
     extra = np.zeros(4) if extra_w is None else np.asarray(extra_w, float)
     sets = [box_zonotope(lo, hi)]
@@ -173,10 +182,11 @@ def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safet
             return np.vstack([z.sample(per, rng) for z in sets])[:n]
 
         n = per * len(sets)
-        est = estimate_errors(plant, ctrl.act, sample, lambda X: np.atleast_2d(X), n, 0, safety, rng)
-        wh = est.box_half + extra
-        dist.append(wh.tolist())
+        if equations is None:
+            est = estimate_errors(plant, ctrl.act, sample, lambda X: np.atleast_2d(X), n, 0, safety, rng)
+            wh = est.box_half + extra
         nxt: list[Zonotope] = []
+        final = []
         regions = regions if k else _Regions(ctrl)
         work = [(z, 0) for z in sets]
         while work:
@@ -191,9 +201,28 @@ def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safet
                 G[:, j] = g
                 work += [(Zonotope(Z.c - g, G), depth + 1), (Zonotope(Z.c + g, G.copy()), depth + 1)]
                 continue
+            final.append((Z, idx))
+        if equations is not None and final:
+            laws = [_law(ctrl, Z, idx) for Z, idx in final]
+            W = []
+            for ref_k in {tuple(r.k) + (r.b,) for r, _, _ in laws}:  # one vectorised enclosure per law
+                sel = [i for i, (r, _, _) in enumerate(laws) if tuple(r.k) + (r.b,) == ref_k]
+                zlo = np.array([final[i][0].c - final[i][0].radius() for i in sel])
+                zhi = np.array([final[i][0].c + final[i][0].radius() for i in sel])
+                wlo, whi = equations.remainder_box(zlo, zhi, plant.A, plant.B, plant.c, np.array(ref_k[:4]),
+                                                   ref_k[4], [laws[i][1] for i in sel], [laws[i][2] for i in sel])
+                W += list(zip(sel, np.maximum(np.abs(wlo), np.abs(whi))))
+            per_set = dict(W)
+            wh = np.max(list(per_set.values()), axis=0) + extra
+        for i, (Z, idx) in enumerate(final):
             S = _successor(ctrl, plant, Z, idx)
-            S = Zonotope(S.c, np.hstack([S.G, np.diag(wh)]))
+            w_i = wh if equations is None else per_set[i] + extra
+            if not np.all(np.isfinite(w_i)):
+                return ReachResult(f"unknown (the disturbance bound fails at step {k + 1}: a set reaches a joint "
+                                   "limit or the angle range)", k, th, hull, counts, dist, time.monotonic() - t0)
+            S = Zonotope(S.c, np.hstack([S.G, np.diag(w_i)]))
             nxt.append(reduce_order(S))
+        dist.append(wh.tolist())
         nxt = _merge_down(nxt, max_sets)
         sets = nxt
         los = np.min([z.c - z.radius() for z in sets], axis=0)

@@ -27,8 +27,16 @@ SCHEMA = {
                       "seconds, falsification, proved, assumed; invariant: pieces, bisection, counterexample",
     "plant": "the linear model x+ = A (x - x0) + B (u - u0) + x0 + c + w with its provenance",
 }
-ASSUMED = ("w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) stays in the disturbance set for every state of the set: "
-           "measured by sampling and local maximisation, times the safety factor, NOT proved")
+ASSUMED_SAMPLED = ("w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) stays in the disturbance set for every state of "
+                   "the set: measured by sampling and local maximisation, times the safety factor, NOT proved")
+ASSUMED = ASSUMED_SAMPLED
+ASSUMED_INTERVAL = ("the cart-pole equations of motion (treegen/certify/dynamics.py, every parameter read from the "
+                    "MjModel) with MuJoCo's RK4 are what mj_step computes: cross-checked on random states (qacc to "
+                    "1e-13, one control period to 1e-15), not proved; MuJoCo's own float rounding is below that and "
+                    "not in W. Given that, W covering w(x) over the set IS proved (outward-rounded interval arithmetic)")
+PROVED_W = ("w(x) = F(x, u(x)) - (A x + B u(x) + c) lies in W for every x of the set, F the equations' RK4 period in "
+            "exact arithmetic: a centred mean-value form in outward-rounded interval arithmetic over sub-boxes covering "
+            "the set (joint limits inactive, angles in range, checked on every RK4 stage)")
 
 
 @dataclass
@@ -82,6 +90,10 @@ def run_certify(cfg: CertifyConfig, emit=print) -> dict:
     spec, _ = check_inputs(cfg)
     t0 = time.monotonic()
     plant = Plant.build(eps=spec.eps)
+    if spec.disturbance == "interval":
+        from treegen.certify.dynamics import cartpole
+
+        plant.equations = cartpole(plant.mujoco)
     ctrl, ctrl_meta = controller_for(cfg, plant)
     results = []
     for k, cert in enumerate(spec.certificates):
@@ -152,9 +164,20 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
 
     def test(r):
         Er = E.scaled(r)
-        est = estimate_errors(plant, ctrl.act, Er.sample, Er.to_state, spec.samples, spec.refine_evaluations,
-                              spec.safety_factor, rng, P=P)
-        wnorm = est.pnorm + disturbance_pnorm(Er, spec.push)
+        if spec.disturbance == "interval":
+            from treegen.certify.invariant import find_counterexample
+
+            cex = find_counterexample(ctrl, Er, plant, 0.0, rng, cert.search_samples)  # w = 0 is in every W
+            if cex is not None:
+                trace.append({"r": r, "verdict": "refuted", "disturbance_P_norm": None})
+                checked[r] = ("refuted", {"counterexample": cex}, None, 0.0)
+                return "refuted"
+            est = interval_disturbance(ctrl, plant, Er, spec)
+            wnorm = est["P_norm_bound"] + disturbance_pnorm(Er, spec.push)
+        else:
+            est = estimate_errors(plant, ctrl.act, Er.sample, Er.to_state, spec.samples, spec.refine_evaluations,
+                                  spec.safety_factor, rng, P=P)
+            wnorm = est.pnorm + disturbance_pnorm(Er, spec.push)
         verdict, info = check_scale(ctrl, Er, plant, wnorm, rng, cert.search_samples, deadline)
         trace.append({"r": r, "verdict": verdict, "disturbance_P_norm": wnorm})
         checked[r] = (verdict, info, est, wnorm)
@@ -168,7 +191,7 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
         return {**base, "verdict": "refuted (no set of this shape holds the box and fits the plant)",
                 "certified": False, "set": E.scaled(r_hi).to_dict(), "set_summary": "none",
                 "contains_reset_box": False, "disturbance": None, "seconds": time.monotonic() - t0,
-                "falsification": None, "proved": "nothing", "assumed": ASSUMED}
+                "falsification": None, "proved": "nothing", "assumed": _assumed(spec)}
     # Invariance is not monotone in r (a small set cannot absorb W, a large one meets the nonlinearity), so scan a
     # log grid from the smallest set holding the box upwards, then bisect past the last proved grid point.
     grid = np.geomspace(r_lo, r_hi, max(2, cert.scale_grid)) if r_hi > r_lo else np.array([r_lo])
@@ -203,9 +226,7 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
            "set_summary": "ellipsoid r = %.4g, |theta - %.3g| <= %.4g, |theta_dot - %.3g| <= %.4g" % (
                r_show, Es.center[1], Es.half_widths()[1], Es.center[3], Es.half_widths()[3]),
            "bisection": trace, "contains_reset_box": bool(Es.gauge(_vertices(*RESET_BOX)).max() <= 1.0),
-           "disturbance": {"kind": "P-ball: sqrt(w' P w) <= bound", "bound": wnorm,
-                           "linearisation_error": est.to_dict(), "external_push_box_half_width": spec.push.tolist(),
-                           "status": "estimated by sampling (not proved)"},
+           "disturbance": _invariant_disturbance(spec, est, wnorm),
            "pieces": [p.to_dict() for p in info.get("pieces", [])],
            "pieces_summary": _count(p.status for p in info.get("pieces", []))}
     if best is not None:
@@ -215,7 +236,9 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
                          f"and LPs with relative margin 1e-7)")
     else:
         out["proved"] = "nothing: the set is not invariant" if verdict == "refuted" else "nothing (unknown)"
-    out["assumed"] = ASSUMED
+    out["assumed"] = _assumed(spec)
+    if best is not None and spec.disturbance == "interval":
+        out["proved"] += "; and " + PROVED_W
     cex = info.get("counterexample")
     if cex is not None:
         out["counterexample"] = _replay_invariant(ctrl, plant, Es, *cex)
@@ -237,6 +260,38 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
         out["verdict"] = "falsified by MuJoCo (a bug in the model or in W)"
     out["seconds"] = time.monotonic() - t0
     return out
+
+
+def _assumed(spec: CertifySpec) -> str:
+    return ASSUMED_INTERVAL if spec.disturbance == "interval" else ASSUMED_SAMPLED
+
+
+def _invariant_disturbance(spec: CertifySpec, est, wnorm: float) -> dict:
+    out = {"kind": "P-ball: sqrt(w' P w) <= bound", "bound": wnorm,
+           "external_push_box_half_width": spec.push.tolist()}
+    if spec.disturbance == "sampled":
+        return {**out, "linearisation_error": est.to_dict(), "status": "estimated by sampling (not proved)"}
+    if est is None:
+        return {**out, "status": "not needed: refuted with w = 0"}
+    return {**out, "linearisation_error": est, "status": "proved by interval arithmetic on the equations of motion "
+            "(the equations cross-checked against MuJoCo, not proved to be MuJoCo's)"}
+
+
+def interval_disturbance(ctrl: Controller, plant: Plant, E: Ellipsoid, spec: CertifySpec) -> dict:
+    """The proved P-norm bound of w over the set, per piece that may meet it; the largest is W."""
+    from treegen.certify.dynamics import ellipsoid_remainder
+
+    pieces = []
+    for pc in ctrl.pieces:
+        if any(-E.support(-h) > g + 1e-9 * (1 + abs(g)) for h, g in zip(pc.H, pc.g)):
+            continue  # the piece misses the set
+        rb = ellipsoid_remainder(plant.equations, plant, E.center, E.P, E.Ph, E.r, pc.H, pc.g, pc.k, pc.b, pc.u_err,
+                                 grid=spec.grid, rounds=spec.refine_rounds)
+        pieces.append({"leaf": pc.leaf, "part": pc.part, **rb.to_dict()})
+    worst = max(pieces, key=lambda p: p["P_norm_bound"]) if pieces else None
+    return {"method": "interval", "P_norm_bound": worst["P_norm_bound"] if worst else 0.0,
+            "grid": spec.grid, "refine_rounds": spec.refine_rounds, "pieces": len(pieces),
+            "boxes": sum(p["boxes"] for p in pieces), "worst_piece": worst}
 
 
 def _count(items) -> dict:
@@ -270,7 +325,8 @@ def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certi
     lo, hi = cert.box
     res = reach(ctrl, plant, lo, hi, cert.steps, plant_facts.THETA_LIMIT, spec.safety_factor,
                 max(50, spec.samples // 4), rng, max_sets=cert.max_sets, max_splits=cert.max_splits,
-                deadline=t0 + cert.seconds, extra_w=spec.push)
+                deadline=t0 + cert.seconds, extra_w=spec.push,
+                equations=getattr(plant, "equations", None) if spec.disturbance == "interval" else None)
     verdict = res.verdict
     out = {"name": cert.name, "kind": "reach", "description": cert.description, "initial_box": _box_dict(lo, hi),
            "steps": cert.steps, "reach": res.to_dict(), "contains_reset_box": _contains(lo, hi, RESET_BOX)}
@@ -283,7 +339,9 @@ def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certi
                   "extent": _box_dict(ext_lo, ext_hi)}
     out["set_summary"] = (f"{res.steps_done}/{cert.steps} steps, |theta| <= "
                           f"{max(abs(v) for v in np.ravel(res.theta_bounds)) if res.theta_bounds else 0:.4g}")
-    out["disturbance"] = {"kind": "box per step", "status": "estimated by sampling each step's sets (not proved)",
+    out["disturbance"] = {"kind": "box per step", "status": "estimated by sampling each step's sets (not proved)"
+                          if spec.disturbance == "sampled" else "proved per step by interval arithmetic on the "
+                          "equations of motion over each set's box (the equations cross-checked, not proved)",
                           "safety_factor": spec.safety_factor, "external_push_box_half_width": spec.push.tolist(),
                           "max_box_half_width": out["reach"]["max_disturbance_box_half_width"]}
     if verdict != "proved":
@@ -295,7 +353,9 @@ def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certi
     out["proved"] = (f"for every initial state in the box and every w in the per-step boxes, |theta| <= "
                      f"{plant_facts.THETA_LIMIT} for {cert.steps} steps of the linear closed loop"
                      if verdict == "proved" else "nothing")
-    out["assumed"] = ASSUMED
+    if verdict == "proved" and spec.disturbance == "interval":
+        out["proved"] += "; and " + PROVED_W
+    out["assumed"] = _assumed(spec)
     fal = None
     if cert.falsify and spec.falsify_evaluations:
         fal = falsify(plant, ctrl.act, lambda p: lo + (np.clip(p, -1, 1) + 1) / 2 * (hi - lo), 4, None, spec.push,

@@ -20,7 +20,8 @@ from treegen.errors import TreegenError
 KINDS = ("invariant", "reach")
 RESET_BOX = (np.full(4, -plant.RESET_NOISE), np.full(4, plant.RESET_NOISE))
 _TOP = {"description", "seed", "model", "disturbance", "falsification", "certificate"}
-_MODEL = {"safety_factor", "samples", "refine_evaluations", "eps"}
+_MODEL = {"disturbance", "grid", "refine_rounds", "safety_factor", "samples", "refine_evaluations", "eps"}
+DISTURBANCE_KINDS = ("interval", "sampled")
 _FALSIFY = {"evaluations", "steps"}
 _COMMON = {"name", "kind", "description", "seconds", "falsify", "expect"}
 EXPECT = ("certified", "refuted", "unknown", "any")
@@ -55,6 +56,9 @@ class CertifySpec:
     path: Path
     description: str = ""
     seed: int = 0
+    disturbance: str = "interval"  # W proved by interval arithmetic on the equations of motion, or "sampled"
+    grid: int = 4  # interval W: boxes per axis over the set's bounding box
+    refine_rounds: int = 2  # interval W: rounds splitting the worst boxes in 16
     safety_factor: float = 2.0
     samples: int = 1500
     refine_evaluations: int = 200
@@ -94,6 +98,11 @@ def load_spec(path: Path | str | None) -> CertifySpec:
                        seed=_int(data, "seed", 0, 0, 2**32 - 1, "top level", fail))
     model = _table(data, "model", fail)
     _keys(model, _MODEL, "[model]", fail)
+    spec.disturbance = _str(model, "disturbance", "interval", "[model]", fail)
+    if spec.disturbance not in DISTURBANCE_KINDS:
+        fail("[model]: disturbance", f"{spec.disturbance!r} is not one of {', '.join(DISTURBANCE_KINDS)}")
+    spec.grid = _int(model, "grid", 4, 1, 16, "[model]", fail)
+    spec.refine_rounds = _int(model, "refine_rounds", 2, 0, 6, "[model]", fail)
     spec.safety_factor = _num(model, "safety_factor", 2.0, 1.0, 1e6, "[model]", fail)
     spec.samples = _int(model, "samples", 1500, 10, 10**7, "[model]", fail)
     spec.refine_evaluations = _int(model, "refine_evaluations", 200, 0, 10**6, "[model]", fail)
