@@ -134,19 +134,22 @@ class CartPole:
         w in w0 + J (x - m) + [elo, ehi]: m the box midpoints, w0 (n, 4) and J (n, 4, 4) floats, e proved.
 
         The centred mean-value form: J is the (midpoint of the) Jacobian at m, and e holds, in outward-rounded
-        intervals, the rest: w(m)'s enclosure width, (J(box) - J(m)) (x - m), and the d column. A box where the
-        enclosure fails (an angle or a joint limit out of range) gets infinite e. Returns (m, w0, J, elo, ehi)."""
+        intervals, the rest: w(m)'s enclosure width, (J(box) - J(m)) (x - m), and the d column. k (4,) or (n, 4) and b
+        scalar or (n,): one law for all boxes, or one each. A box where the enclosure fails (an angle or a joint
+        limit out of range) gets infinite e. Returns (m, w0, J, elo, ehi)."""
         lo, hi = np.atleast_2d(lo).astype(np.float64), np.atleast_2d(hi).astype(np.float64)
         n = len(lo)
         dlo = np.broadcast_to(np.asarray(dlo, dtype=np.float64), (n,))
         dhi = np.broadcast_to(np.asarray(dhi, dtype=np.float64), (n,))
+        k = np.broadcast_to(np.asarray(k, dtype=np.float64), (n, 4))
+        b = np.broadcast_to(np.asarray(b, dtype=np.float64), (n,))
         try:
-            return self._remainder(lo, hi, A, B, c, np.asarray(k, dtype=np.float64), float(b), dlo, dhi)
+            return self._remainder(lo, hi, A, B, c, k, b, dlo, dhi)
         except ArithmeticError:
             if n == 1:
                 m = (lo + hi) / 2
                 return m, np.zeros((1, 4)), np.zeros((1, 4, 4)), np.full((1, 4), -np.inf), np.full((1, 4), np.inf)
-            parts = [self.remainder(lo[i:i + 1], hi[i:i + 1], A, B, c, k, b, dlo[i:i + 1], dhi[i:i + 1])
+            parts = [self.remainder(lo[i:i + 1], hi[i:i + 1], A, B, c, k[i], b[i], dlo[i:i + 1], dhi[i:i + 1])
                      for i in range(n)]
             return tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
 
@@ -159,7 +162,7 @@ class CartPole:
         def law(V):
             u = const(b) + V[4]
             for j in range(4):
-                u = u + V[j] * float(k[j])
+                u = u + V[j] * k[:, j]
             return u
 
         def linear(V):  # A x + B u + c with u = k.x + b + d, in the same arithmetic

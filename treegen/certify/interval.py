@@ -15,7 +15,7 @@ import numpy as np
 
 _INF = np.inf
 SAFE_ANGLE = 1.57  # below pi/2: sin is increasing and cos has its one maximum at 0 on [-SAFE_ANGLE, SAFE_ANGLE]
-_TAYLOR_TERMS = 14
+_TAYLOR_TERMS = 9  # the remainder term at |x| = 1.57 is below 1e-11, at 0.3 below 1e-23 (and it is added)
 
 
 def _down(v):
@@ -72,6 +72,12 @@ class Interval:
         if isinstance(o, Dual):
             return NotImplemented
         o = Interval.of(o)
+        if o.lo is o.hi:  # a point: two products suffice
+            a, b = self.lo * o.lo, self.hi * o.lo
+            return Interval(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
+        if self.lo is self.hi:
+            a, b = o.lo * self.lo, o.hi * self.lo
+            return Interval(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
         p = (self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi)
         lo = np.minimum(np.minimum(p[0], p[1]), np.minimum(p[2], p[3]))
         hi = np.maximum(np.maximum(p[0], p[1]), np.maximum(p[2], p[3]))
@@ -145,13 +151,15 @@ def _check_angle(x: Interval):
 def sin(x: Interval) -> Interval:
     """sin over intervals inside [-1.57, 1.57], where it is increasing."""
     _check_angle(x)
-    return Interval(_series(Interval(x.lo), 1).lo, _series(Interval(x.hi), 1).hi)
+    ends = _series(Interval(np.stack([x.lo, x.hi])), 1)
+    return Interval(ends.lo[0], ends.hi[1])
 
 
 def cos(x: Interval) -> Interval:
     """cos over intervals inside [-1.57, 1.57]: increasing up to 0, decreasing after."""
     _check_angle(x)
-    a, b = _series(Interval(x.lo), 0), _series(Interval(x.hi), 0)
+    ends = _series(Interval(np.stack([x.lo, x.hi])), 0)
+    a, b = ends[0], ends[1]
     lo = np.minimum(a.lo, b.lo)
     hi = np.where(x.hi <= 0, b.hi, np.where(x.lo >= 0, a.hi, 1.0))
     return Interval(lo, np.minimum(hi, 1.0))

@@ -16,7 +16,7 @@ import numpy as np
 from treegen.certify.model import estimate_errors
 from treegen.certify.pieces import STATE_BOUND, Controller
 
-MAX_GENERATORS = 24
+MAX_GENERATORS = 64
 _FLOAT_MARGIN = 1e-12
 
 
@@ -152,9 +152,10 @@ class ReachResult:
     disturbance: list  # per step W box half widths
     seconds: float
     note: str = ""
+    entered_at_step: int | None = None  # the step every set was inside the terminal invariant set
 
     def to_dict(self) -> dict:
-        return {"verdict": self.verdict, "steps_done": self.steps_done, "theta_bounds": self.theta_bounds,
+        return {"verdict": self.verdict, "steps_done": self.steps_done, "entered_at_step": self.entered_at_step, "theta_bounds": self.theta_bounds,
                 "state_hull": self.hull, "sets_per_step": self.sets, "disturbance_box_half_width": self.disturbance,
                 "max_disturbance_box_half_width": np.max(np.array(self.disturbance), axis=0).tolist()
                 if self.disturbance else None, "seconds": self.seconds, "note": self.note}
@@ -162,10 +163,11 @@ class ReachResult:
 
 def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safety: float, samples: int, rng,
           max_sets: int = 64, max_splits: int = 6, deadline: float = np.inf, extra_w=None,
-          equations=None) -> ReachResult:
+          equations=None, terminal=None) -> ReachResult:
     """Propagate the box [lo, hi] for `steps` steps; proved when every set keeps |theta| <= theta_limit.
 
-    With `equations` (dynamics.CartPole) W is proved per set over its box; without, sampled per step."""
+    With `equations` (dynamics.CartPole) W is proved per set over its box; without, sampled per step. With a
+    `terminal` ellipsoid (proved invariant for the same W), propagation stops once every set lies inside it."""
     t0 = time.monotonic()
     extra = np.zeros(4) if extra_w is None else np.asarray(extra_w, float)
     sets = [box_zonotope(lo, hi)]
@@ -204,15 +206,12 @@ def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safet
             final.append((Z, idx))
         if equations is not None and final:
             laws = [_law(ctrl, Z, idx) for Z, idx in final]
-            W = []
-            for ref_k in {tuple(r.k) + (r.b,) for r, _, _ in laws}:  # one vectorised enclosure per law
-                sel = [i for i, (r, _, _) in enumerate(laws) if tuple(r.k) + (r.b,) == ref_k]
-                zlo = np.array([final[i][0].c - final[i][0].radius() for i in sel])
-                zhi = np.array([final[i][0].c + final[i][0].radius() for i in sel])
-                wlo, whi = equations.remainder_box(zlo, zhi, plant.A, plant.B, plant.c, np.array(ref_k[:4]),
-                                                   ref_k[4], [laws[i][1] for i in sel], [laws[i][2] for i in sel])
-                W += list(zip(sel, np.maximum(np.abs(wlo), np.abs(whi))))
-            per_set = dict(W)
+            zlo = np.array([Z.c - Z.radius() for Z, _ in final])
+            zhi = np.array([Z.c + Z.radius() for Z, _ in final])
+            wlo, whi = equations.remainder_box(zlo, zhi, plant.A, plant.B, plant.c, np.array([r.k for r, _, _ in laws]),
+                                               np.array([r.b for r, _, _ in laws]), [d for _, d, _ in laws],
+                                               [d for _, _, d in laws])
+            per_set = dict(enumerate(np.maximum(np.abs(wlo), np.abs(whi))))
             wh = np.max(list(per_set.values()), axis=0) + extra
         for i, (Z, idx) in enumerate(final):
             S = _successor(ctrl, plant, Z, idx)
@@ -236,4 +235,14 @@ def reach(ctrl: Controller, plant, lo, hi, steps: int, theta_limit: float, safet
         if np.any(np.maximum(-los, his) > STATE_BOUND * (1 - 1e-9)):
             return ReachResult(f"unknown (the sets leave the modelled region at step {k + 1})", k + 1, th, hull,
                                counts, dist, time.monotonic() - t0)
+        if terminal is not None and all(_inside(z, terminal) for z in sets):
+            return ReachResult("proved", k + 1, th, hull, counts, dist, time.monotonic() - t0,
+                               f"every set is inside the invariant set at step {k + 1}", entered_at_step=k + 1)
     return ReachResult("proved", steps, th, hull, counts, dist, time.monotonic() - t0)
+
+
+def _inside(Z: Zonotope, E) -> bool:
+    """Z inside the ellipsoid |Ph (x - xc)| <= s: Ph Z lies in a box (its centre plus the generators' absolute row
+    sums), and the box's farthest corner is inside the ball."""
+    corner = np.abs(E.Ph @ (Z.c - E.center)) + np.abs(E.Ph @ Z.G).sum(axis=1)
+    return bool(np.linalg.norm(corner) <= E.s * (1 - 1e-7))

@@ -96,10 +96,17 @@ def run_certify(cfg: CertifyConfig, emit=print) -> dict:
         plant.equations = cartpole(plant.mujoco)
     ctrl, ctrl_meta = controller_for(cfg, plant)
     results = []
+    invariant_sets = {}  # name -> the certified ellipsoid, for a reach certificate's `into`
     for k, cert in enumerate(spec.certificates):
         rng = np.random.default_rng([spec.seed, k])
         cpu0 = time.process_time()
-        res = (certify_invariant if cert.kind == "invariant" else certify_reach)(ctrl, plant, spec, cert, rng)
+        if cert.kind == "invariant":
+            res = certify_invariant(ctrl, plant, spec, cert, rng)
+            E = res.pop("_ellipsoid", None)
+            if res["certified"]:
+                invariant_sets[cert.name] = E
+        else:
+            res = certify_reach(ctrl, plant, spec, cert, rng, invariant_sets)
         res["cpu_seconds"] = time.process_time() - cpu0  # wall `seconds` swell on a loaded machine; CPU does not
         res["expect"] = cert.expect
         outcome = "certified" if res["certified"] else ("refuted" if res["verdict"].startswith("refuted")
@@ -222,7 +229,7 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
 
         info = {**info, "pieces": [prove_piece(pc, Es, plant, wnorm) for pc in ctrl.pieces
                                    if time.monotonic() < deadline]}
-    out = {**base, "verdict": verdict, "set": Es.to_dict(),
+    out = {**base, "_ellipsoid": Es, "verdict": verdict, "set": Es.to_dict(),
            "set_summary": "ellipsoid r = %.4g, |theta - %.3g| <= %.4g, |theta_dot - %.3g| <= %.4g" % (
                r_show, Es.center[1], Es.half_widths()[1], Es.center[3], Es.half_widths()[3]),
            "bisection": trace, "contains_reset_box": bool(Es.gauge(_vertices(*RESET_BOX)).max() <= 1.0),
@@ -320,13 +327,16 @@ def _replay_invariant(ctrl: Controller, plant: Plant, E: Ellipsoid, x, w) -> dic
 
 
 # --- bounded-horizon reachability ------------------------------------------------------------------------------
-def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certificate, rng) -> dict:
+def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certificate, rng,
+                  invariant_sets: dict | None = None) -> dict:
     t0 = time.monotonic()
     lo, hi = cert.box
+    terminal = (invariant_sets or {}).get(cert.into) if cert.into else None
     res = reach(ctrl, plant, lo, hi, cert.steps, plant_facts.THETA_LIMIT, spec.safety_factor,
                 max(50, spec.samples // 4), rng, max_sets=cert.max_sets, max_splits=cert.max_splits,
                 deadline=t0 + cert.seconds, extra_w=spec.push,
-                equations=getattr(plant, "equations", None) if spec.disturbance == "interval" else None)
+                equations=getattr(plant, "equations", None) if spec.disturbance == "interval" else None,
+                terminal=terminal)
     verdict = res.verdict
     out = {"name": cert.name, "kind": "reach", "description": cert.description, "initial_box": _box_dict(lo, hi),
            "steps": cert.steps, "reach": res.to_dict(), "contains_reset_box": _contains(lo, hi, RESET_BOX)}
@@ -353,6 +363,18 @@ def certify_reach(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: Certi
     out["proved"] = (f"for every initial state in the box and every w in the per-step boxes, |theta| <= "
                      f"{plant_facts.THETA_LIMIT} for {cert.steps} steps of the linear closed loop"
                      if verdict == "proved" else "nothing")
+    if cert.into:
+        out["into"] = {"certificate": cert.into, "available": terminal is not None,
+                       "entered_at_step": res.entered_at_step}
+    if verdict == "proved" and res.entered_at_step is not None:
+        j = res.entered_at_step
+        out["proved"] = (f"for every initial state in the box and every w in the per-step boxes (then in the "
+                         f"invariant set's W), the linear closed loop is inside the invariant set {cert.into!r} by "
+                         f"step {j} and never leaves it, so |theta| <= {plant_facts.THETA_LIMIT} for ALL time: the "
+                         f"tube of steps 0..{j - 1} together with that set is an invariant set holding the box")
+        out["set"]["description"] = (f"an invariant set: the zonotopes of steps 0..{j - 1} together with the "
+                                     f"ellipsoid of {cert.into!r} (entered at step {j})")
+        out["set_summary"] = f"invariant: tube of {j} steps into {cert.into!r}, " + out["set_summary"]
     if verdict == "proved" and spec.disturbance == "interval":
         out["proved"] += "; and " + PROVED_W
     out["assumed"] = _assumed(spec)

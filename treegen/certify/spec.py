@@ -27,7 +27,7 @@ _COMMON = {"name", "kind", "description", "seconds", "falsify", "expect"}
 EXPECT = ("certified", "refuted", "unknown", "any")
 _KEYS = {"invariant": _COMMON | {"shape", "q", "r", "center", "contains", "bisection_steps", "search_samples",
                                       "scale_grid"},
-         "reach": _COMMON | {"box", "steps", "max_sets", "max_splits", "contains"}}
+         "reach": _COMMON | {"box", "steps", "max_sets", "max_splits", "contains", "into"}}
 
 
 @dataclass
@@ -49,6 +49,7 @@ class Certificate:
     steps: int = 50
     max_sets: int = 64
     max_splits: int = 6
+    into: str | None = None  # reach: stop when every set is inside this (earlier) invariant certificate's set
 
 
 @dataclass
@@ -161,6 +162,10 @@ def load_spec(path: Path | str | None) -> CertifySpec:
             cert.steps = _int(c, "steps", 50, 1, 10**5, where, fail)
             cert.max_sets = _int(c, "max_sets", 64, 1, 10**6, where, fail)
             cert.max_splits = _int(c, "max_splits", 6, 0, 40, where, fail)
+            if "into" in c:
+                cert.into = _str(c, "into", None, where, fail)
+                if not any(p.name == cert.into and p.kind == "invariant" for p in spec.certificates):
+                    fail(f"{where}: into", f"{cert.into!r} is not an invariant certificate listed before this one")
         if "contains" in c:
             cert.contains = _box(c, "contains", where, fail)
         spec.certificates.append(cert)
