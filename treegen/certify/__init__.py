@@ -1,5 +1,6 @@
-"""Closed-loop certificates: invariant sets and bounded-horizon reachability of a tree on MuJoCo's linearised
-pendulum, with a sampled disturbance set, and CMA-ES falsification against MuJoCo itself (docs/VERIFICATION.md)."""
+"""Closed-loop certificates: invariant sets and reachability of a tree on MuJoCo's linearised pendulum, with the
+linearisation error W proved on the equations of motion (or sampled), and CMA-ES falsification against MuJoCo itself
+(docs/VERIFICATION.md)."""
 
 from treegen.certify.run import CertifyConfig, run_certify
 

@@ -18,6 +18,9 @@ import numpy as np
 from treegen.certify.interval import Dual, Interval, dcos, dsin
 from treegen.errors import TreegenError
 
+# mj_step's own floating point against the exact equations: measured at most ~1e-15 per coordinate over a period
+# (tests/test_certify.py); W takes this much more per coordinate, as an assumption stated in every report.
+MUJOCO_ROUNDING_ALLOWANCE = 1e-12
 _RK4_STAGE = (Fraction(1, 2), Fraction(1, 2), Fraction(1))  # MuJoCo's RK4_A diagonal: stage i uses k_i
 _RK4_WEIGHT = (Fraction(1, 6), Fraction(1, 3), Fraction(1, 3), Fraction(1, 6))
 
@@ -157,7 +160,7 @@ class CartPole:
         n = len(lo)
         vlo, vhi = np.column_stack([lo, dlo]), np.column_stack([hi, dhi])  # variables x1..x4, d
         mid = (vlo + vhi) / 2
-        const = Interval
+        const = Interval.of  # a Fraction (the RK4 weights) becomes an enclosure, a float stays exact
 
         def law(V):
             u = const(b) + V[4]
@@ -195,7 +198,7 @@ class CartPole:
             # w(x) - w0m - jm[:4] (x - m) is in (w(m) - w0m) + (J(box) - jm) (v - m); the d column is in J(box)
             jb = Jb[i].d - Interval(np.vstack([jm.lo[:4], np.zeros((1, n))]))
             e = (w0[i] - Interval(w0m[:, i])) + (jb * delta).sum(axis=0)
-            elo[:, i], ehi[:, i] = e.lo, e.hi
+            elo[:, i], ehi[:, i] = e.lo - MUJOCO_ROUNDING_ALLOWANCE, e.hi + MUJOCO_ROUNDING_ALLOWANCE
         bad = ~(np.isfinite(elo).all(axis=1) & np.isfinite(ehi).all(axis=1) & np.isfinite(J).all(axis=(1, 2)))
         elo[bad], ehi[bad] = -np.inf, np.inf
         return mid[:, :4], w0m, J, elo, ehi
@@ -283,14 +286,13 @@ def ellipsoid_remainder(cp: CartPole, plant, center, P, Ph, r, H, g, k, b, u_err
     def meets(lo, hi):
         m, hw = (lo + hi) / 2, (hi - lo) / 2
         d = m - center
-        q = np.einsum("ij,jk,ik->i", d, P, d) - 2 * np.abs(d @ P) @ np.zeros(4)
+        # (m + t - c)' P (m + t - c) >= d'Pd - 2 |Pd|.hw - hw'|P|hw over |t| <= hw: a box beyond r misses the set
         low = (np.einsum("ij,jk,ik->i", d, P, d) - 2 * np.einsum("ij,ij->i", np.abs(d @ P), hw)
                - np.einsum("ij,jk,ik->i", hw, np.abs(P), hw))
         ok = low <= r * (1 + 1e-9) + 1e-15
         if len(H):
             hmin = m @ H.T - hw @ np.abs(H).T
             ok &= np.all(hmin <= g + 1e-9 * (1 + np.abs(g)), axis=1)
-        del q
         return ok
 
     done_lo, done_hi, done_b = [], [], []

@@ -1,8 +1,9 @@
 """The plant as data for certificates: MuJoCo's linearisation, the LQR reference law, and the sampled disturbance set.
 
-The closed loop is x+ = A x + B u(x) + c + w. The linearisation error w(x) = mj_step(x, u(x)) - (A x + B u(x) + c)
-is MEASURED (dense sampling of the set, then local maximisation, times a safety factor), not proved: every
-certificate built on it is conditional on w(x) lying in the estimated W for all states of the set.
+The closed loop is x+ = A x + B u(x) + c + w. By default W is proved (treegen/certify/dynamics.py); the estimate
+here, [model] disturbance = "sampled", MEASURES w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) (dense sampling of
+the set, then local maximisation, times a safety factor), so a certificate built on it is conditional on w(x)
+lying in the estimated W for all states of the set.
 """
 
 from __future__ import annotations

@@ -32,8 +32,9 @@ ASSUMED_SAMPLED = ("w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) stays in the di
 ASSUMED = ASSUMED_SAMPLED
 ASSUMED_INTERVAL = ("the cart-pole equations of motion (treegen/certify/dynamics.py, every parameter read from the "
                     "MjModel) with MuJoCo's RK4 are what mj_step computes: cross-checked on random states (qacc to "
-                    "1e-13, one control period to 1e-15), not proved; MuJoCo's own float rounding is below that and "
-                    "not in W. Given that, W covering w(x) over the set IS proved (outward-rounded interval arithmetic)")
+                    "1e-13, one control period to 1e-15), not proved; MuJoCo's own float rounding is taken as at most "
+                    "1e-12 per coordinate (measured below 1e-15) and added to W. Given that, W covering w(x) over the "
+                    "set IS proved (outward-rounded interval arithmetic)")
 PROVED_W = ("w(x) = F(x, u(x)) - (A x + B u(x) + c) lies in W for every x of the set, F the equations' RK4 period in "
             "exact arithmetic: a centred mean-value form in outward-rounded interval arithmetic over sub-boxes covering "
             "the set (joint limits inactive, angles in range, checked on every RK4 stage)")
