@@ -46,7 +46,8 @@ def test_lqr_law_certified_invariant_holding_the_reset_box_and_not_falsified(tmp
     assert inv["certified"] and inv["verdict"] == "proved" and inv["contains_reset_box"]
     assert inv["falsification"]["failures"] == 0 and inv["falsification"]["evaluations"] >= 40
     assert inv["set"]["r"] > inv["scale_range"]["r_holding_the_box"]  # the bisection grew the set
-    assert inv["disturbance"]["status"].startswith("proved by interval arithmetic") and "cross-checked" in inv["assumed"]
+    assert inv["disturbance"]["status"].startswith("proved by interval arithmetic")
+    assert "cross-checked" in inv["assumed"]
     assert inv["disturbance"]["linearisation_error"]["P_norm_bound"] > 0
     kick = _cert(report, "reach-kick")
     assert kick["certified"] and kick["into"]["entered_at_step"] is not None  # an invariant set holding the kick

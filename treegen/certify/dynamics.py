@@ -1,11 +1,12 @@
-"""The cart-pole's equations of motion written from MuJoCo's own model, and a rigorous bound on the linear model's error.
+"""The cart-pole's equations of motion, written from MuJoCo's own model, and a proved bound on the linear error.
 
-M(theta) qacc = [gear u - b_x x_dot + m_p a'(theta) theta_dot^2 ... ] (docs/VERIFICATION.md, "Closed loop"): masses,
-the pole's centre of mass (body_ipos, so the tilted pole's offset is in), its inertia about the hinge, damping,
-armature, gear, gravity and the timestep are read from `mujoco.MjModel`, never typed in. One control period is
-MuJoCo's classic RK4 (mj_RungeKutta's tableau), frame_skip times. The same code runs on floats (cross-checked against
-mj_forward's qacc and mj_step, tests/test_certify.py), on intervals, and on interval dual numbers; the remainder
-w = F(x, u) - (A x + B u + c) is then enclosed over a box by the mean-value form with an interval Jacobian.
+Lagrange's equations of the cart (slider) and the pole (hinge), M(theta) qacc = f(theta, qdot, u), with every
+parameter read from `mujoco.MjModel`: the body masses, the pole's centre of mass (body_ipos: the tilted pole's
+offset is in), its inertia about the hinge (body_inertia turned by body_iquat), damping, armature, gear, gravity,
+timestep. A model they do not describe (another integrator, springs, contacts, ...) is refused. One control period
+is MuJoCo's classic RK4 (mj_RungeKutta's tableau), frame_skip times. The same code runs on floats (cross-checked
+against mj_forward's qacc and mj_step, tests/test_certify.py), on intervals and on interval dual numbers; the
+remainder w = F(x, u) - (A x + B u + c) is enclosed over boxes by the centred mean-value form.
 """
 
 from __future__ import annotations
@@ -53,9 +54,11 @@ class CartPole:
             if not ok:
                 raise TreegenError(f"the MuJoCo model is not the cart-pole the certify equations describe: {what}")
 
-        need(m.nbody == 3 and m.njnt == 2 and m.nq == 2 and m.nv == 2 and m.nu == 1, "needs world, cart, pole; 2 joints")
+        need(m.nbody == 3 and m.njnt == 2 and m.nq == 2 and m.nv == 2 and m.nu == 1,
+             "needs world, cart, pole; 2 joints")
         need(list(m.jnt_type) == [mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE], "slide then hinge")
-        need(list(m.jnt_bodyid) == [1, 2] and list(m.body_parentid) == [0, 0, 1], "slider on the cart, hinge on the pole")
+        need(list(m.jnt_bodyid) == [1, 2] and list(m.body_parentid) == [0, 0, 1],
+             "slider on the cart, hinge on the pole")
         need(np.array_equal(m.jnt_axis, [[1, 0, 0], [0, 1, 0]]), "slider along x, hinge about y")
         need(not np.any(m.jnt_pos) and not np.any(m.body_pos[1:]), "joints and bodies at the origin")
         need(np.array_equal(m.body_quat[1:], [[1, 0, 0, 0]] * 2), "unrotated bodies")

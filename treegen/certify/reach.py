@@ -155,7 +155,8 @@ class ReachResult:
     entered_at_step: int | None = None  # the step every set was inside the terminal invariant set
 
     def to_dict(self) -> dict:
-        return {"verdict": self.verdict, "steps_done": self.steps_done, "entered_at_step": self.entered_at_step, "theta_bounds": self.theta_bounds,
+        return {"verdict": self.verdict, "steps_done": self.steps_done, "entered_at_step": self.entered_at_step,
+                "theta_bounds": self.theta_bounds,
                 "state_hull": self.hull, "sets_per_step": self.sets, "disturbance_box_half_width": self.disturbance,
                 "max_disturbance_box_half_width": np.max(np.array(self.disturbance), axis=0).tolist()
                 if self.disturbance else None, "seconds": self.seconds, "note": self.note}
