@@ -230,6 +230,9 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
 
         info = {**info, "pieces": [prove_piece(pc, Es, plant, wnorm) for pc in ctrl.pieces
                                    if time.monotonic() < deadline]}
+        if est is None and spec.disturbance == "interval":
+            info["pieces_note"] = ("refuted with w = 0, so no W was computed: these per-leaf bounds are for w = 0, "
+                                   "and 'proved' here means proved without any disturbance")
     out = {**base, "_ellipsoid": Es, "verdict": verdict, "set": Es.to_dict(),
            "set_summary": "ellipsoid r = %.4g, |theta - %.3g| <= %.4g, |theta_dot - %.3g| <= %.4g" % (
                r_show, Es.center[1], Es.half_widths()[1], Es.center[3], Es.half_widths()[3]),
@@ -237,6 +240,8 @@ def certify_invariant(ctrl: Controller, plant: Plant, spec: CertifySpec, cert: C
            "disturbance": _invariant_disturbance(spec, est, wnorm),
            "pieces": [p.to_dict() for p in info.get("pieces", [])],
            "pieces_summary": _count(p.status for p in info.get("pieces", []))}
+    if "pieces_note" in info:
+        out["pieces_note"] = info["pieces_note"]
     if best is not None:
         out["proved"] = (f"for every x in the set and every w with sqrt(w' P w) <= {wnorm:.4g}, the linear closed "
                          f"loop's successor A x + B u(x) + c + w is in the set (u the controller's exact force; "
