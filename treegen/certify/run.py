@@ -29,7 +29,6 @@ SCHEMA = {
 }
 ASSUMED_SAMPLED = ("w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) stays in the disturbance set for every state of "
                    "the set: measured by sampling and local maximisation, times the safety factor, NOT proved")
-ASSUMED = ASSUMED_SAMPLED
 ASSUMED_INTERVAL = ("the cart-pole equations of motion (treegen/certify/dynamics.py, every parameter read from the "
                     "MjModel) with MuJoCo's RK4 are what mj_step computes: cross-checked on random states (qacc to "
                     "1e-13, one control period to 1e-15), not proved; MuJoCo's own float rounding is taken as at most "
