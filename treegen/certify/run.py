@@ -24,7 +24,9 @@ VERSION = 1
 SCHEMA = {
     "certificates[]": "name, kind (invariant | reach), verdict, certified (bool: proved, conditional on the "
                       "disturbance set, and not falsified), expect, ok, set, contains_reset_box, disturbance, "
-                      "seconds, falsification, proved, assumed; invariant: pieces, bisection, counterexample",
+                      "seconds, falsification, proved, assumed; invariant: pieces, bisection, counterexample; reach: "
+                      "reach, into (entered_at_step: the tube plus that invariant set is invariant); disturbance.status "
+                      "says whether W is proved (interval arithmetic on the equations of motion) or sampled",
     "plant": "the linear model x+ = A (x - x0) + B (u - u0) + x0 + c + w with its provenance",
 }
 ASSUMED_SAMPLED = ("w(x) = mj_step(x, u(x)) - (A x + B u(x) + c) stays in the disturbance set for every state of "
