@@ -21,13 +21,14 @@ from treegen.resources import specs_dir
 KINDS = ("invariant", "reach")
 RESET_BOX = (np.full(4, -plant.RESET_NOISE), np.full(4, plant.RESET_NOISE))
 _TOP = {"description", "seed", "model", "disturbance", "falsification", "certificate"}
-_MODEL = {"safety_factor", "samples", "refine_evaluations", "eps"}
+_MODEL = {"disturbance", "grid", "refine_rounds", "safety_factor", "samples", "refine_evaluations", "eps"}
+DISTURBANCE_KINDS = ("interval", "sampled")
 _FALSIFY = {"evaluations", "steps"}
 _COMMON = {"name", "kind", "description", "seconds", "falsify", "expect"}
 EXPECT = ("certified", "refuted", "unknown", "any")
 _KEYS = {"invariant": _COMMON | {"shape", "q", "r", "center", "contains", "bisection_steps", "search_samples",
                                       "scale_grid"},
-         "reach": _COMMON | {"box", "steps", "max_sets", "max_splits", "contains"}}
+         "reach": _COMMON | {"box", "steps", "max_sets", "max_splits", "contains", "into"}}
 
 
 @dataclass
@@ -49,6 +50,7 @@ class Certificate:
     steps: int = 50
     max_sets: int = 64
     max_splits: int = 6
+    into: str | None = None  # reach: stop when every set is inside this (earlier) invariant certificate's set
 
 
 @dataclass
@@ -56,6 +58,9 @@ class CertifySpec:
     path: Path
     description: str = ""
     seed: int = 0
+    disturbance: str = "interval"  # W proved by interval arithmetic on the equations of motion, or "sampled"
+    grid: int = 4  # interval W: boxes per axis over the set's bounding box
+    refine_rounds: int = 2  # interval W: rounds splitting the worst boxes in 16
     safety_factor: float = 2.0
     samples: int = 1500
     refine_evaluations: int = 200
@@ -93,6 +98,11 @@ def load_spec(path: Path | str | None) -> CertifySpec:
                        seed=_int(data, "seed", 0, 0, 2**32 - 1, "top level", fail))
     model = _table(data, "model", fail)
     _keys(model, _MODEL, "[model]", fail)
+    spec.disturbance = _str(model, "disturbance", "interval", "[model]", fail)
+    if spec.disturbance not in DISTURBANCE_KINDS:
+        fail("[model]: disturbance", f"{spec.disturbance!r} is not one of {', '.join(DISTURBANCE_KINDS)}")
+    spec.grid = _int(model, "grid", 4, 1, 16, "[model]", fail)
+    spec.refine_rounds = _int(model, "refine_rounds", 2, 0, 6, "[model]", fail)
     spec.safety_factor = _num(model, "safety_factor", 2.0, 1.0, 1e6, "[model]", fail)
     spec.samples = _int(model, "samples", 1500, 10, 10**7, "[model]", fail)
     spec.refine_evaluations = _int(model, "refine_evaluations", 200, 0, 10**6, "[model]", fail)
@@ -151,6 +161,10 @@ def load_spec(path: Path | str | None) -> CertifySpec:
             cert.steps = _int(c, "steps", 50, 1, 10**5, where, fail)
             cert.max_sets = _int(c, "max_sets", 64, 1, 10**6, where, fail)
             cert.max_splits = _int(c, "max_splits", 6, 0, 40, where, fail)
+            if "into" in c:
+                cert.into = _str(c, "into", None, where, fail)
+                if not any(p.name == cert.into and p.kind == "invariant" for p in spec.certificates):
+                    fail(f"{where}: into", f"{cert.into!r} is not an invariant certificate listed before this one")
         if "contains" in c:
             cert.contains = _box(c, "contains", where, fail)
         spec.certificates.append(cert)
