@@ -24,6 +24,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import math
+import os
 import re
 import struct
 import time
