@@ -149,3 +149,8 @@ def test_an_lqr_distilled_affine_tree_keeps_the_laws_margins(tmp_path):
     for axis in cfg.axes:
         assert law[axis]["margin"] is not None
         assert student[axis]["margin"] is not None and student[axis]["margin"] >= 0.9 * law[axis]["margin"]
+
+
+def test_results_do_not_depend_on_the_number_of_worker_processes():
+    cfg = RobustnessConfig(**TINY, axes=("sensor_noise",), levels={"sensor_noise": (0.0, 0.05)})
+    assert robustness(TREE, cfg, jobs=1) == robustness(TREE, cfg, jobs=2)

@@ -118,6 +118,7 @@ def _add_robustness(sub) -> None:
                    help="a ladder of your own for one axis, mildest first (repeatable)")
     p.add_argument("--teacher", type=Path, default=None, help="teacher folder run beside (default: the shipped one)")
     p.add_argument("--no-teacher", action="store_true", help="do not run the teacher beside the policy")
+    p.add_argument("--jobs", type=int, default=-1, help="policies run in parallel processes (-1: one per core)")
     p.set_defaults(func=_run_robustness)
 
 
@@ -140,7 +141,7 @@ def _run_robustness(a) -> int:
     cfg = RobustnessConfig(episodes=a.episodes, steps=a.steps, seed=a.seed, push_steps=push_steps,
                            axes=tuple(x.strip() for x in a.axes.split(",") if x.strip()), levels=levels)
     check_output_dir(a.out)
-    result = robustness(a.policy, cfg, teacher_dir=a.teacher, with_teacher=not a.no_teacher)
+    result = robustness(a.policy, cfg, teacher_dir=a.teacher, with_teacher=not a.no_teacher, jobs=a.jobs)
     write_output(result, a.out)
     print(format_table(result))
     return 0

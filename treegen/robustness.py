@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -185,6 +186,8 @@ def load_policy(path) -> Policy:
         from treegen.teacher import load_teacher
 
         t = load_teacher(p)
+        if "torch" in sys.modules:  # one thread: torch's results (and so the ladders) depend on the thread count
+            sys.modules["torch"].set_num_threads(1)
         return Policy(f"teacher ({t.meta.get('kind', 'td3')})", "teacher", str(p), t.digest, t.act)
     if not p.is_file():
         raise TreegenError(f"{p}: no such file or folder (give a tree file, an FMU or a teacher folder)")
@@ -207,37 +210,53 @@ def load_policy(path) -> Policy:
     return Policy("tree", "tree", str(p), t.sha256, t.predict)
 
 
-def robustness(policy_paths, cfg: RobustnessConfig, teacher_dir=None, with_teacher: bool = True) -> dict:
-    """Ladders for each policy (a path or a list of paths) and, beside them, the teacher (unless it is one of them)."""
+def robustness(policy_paths, cfg: RobustnessConfig, teacher_dir=None, with_teacher: bool = True,
+               jobs: int = -1) -> dict:
+    """Ladders for each policy (a path or a list of paths) and, beside them, the teacher (unless it is one of them).
+
+    Policies run in parallel processes (joblib, `jobs` workers); each loads its policy itself, so results do not
+    depend on jobs.
+    """
+    from joblib import Parallel, delayed
+
     from treegen.teacher import SHIPPED_TEACHER
 
     validate_config(cfg)
-    paths = [policy_paths] if isinstance(policy_paths, (str, Path)) else list(policy_paths)
-    policies: list[Policy] = []
-    try:
-        for p in paths:
-            policies.append(load_policy(p))
-        if with_teacher:
-            teacher = load_policy(Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER)
-            if teacher.sha256 not in {pol.sha256 for pol in policies}:
-                policies.append(teacher)
-        names = [pol.name for pol in policies]
-        for pol in policies:  # distinct row names: the file or folder name where the kinds repeat
-            if names.count(pol.name) > 1:
-                pol.name = f"{pol.name}: {pol.source}"
-        result = {"format": FORMAT, "version": VERSION, "schema": SCHEMA, "treegen_version": __version__,
-                  "config": _config_dict(cfg),
-                  "axes": {a: {"description": AXES[a].description, "unit": AXES[a].unit, "levels": list(cfg.ladder(a))}
-                           for a in cfg.axes},
-                  "policies": {}}
-        for pol in policies:
-            result["policies"][pol.name] = {"source": pol.source, "kind": pol.kind, "sha256": pol.sha256,
-                                            "axes": run_ladders(pol.act, cfg)}
-    finally:
-        for pol in policies:
-            if pol.close:
-                pol.close()
+    paths = [Path(policy_paths)] if isinstance(policy_paths, (str, Path)) else [Path(p) for p in policy_paths]
+    policies = []
+    for p in paths:  # load every policy here first: a bad path is an error before any ladder runs
+        pol = load_policy(p)
+        policies.append(dataclasses.replace(pol, act=None, close=None))
+        if pol.close:
+            pol.close()
+    if with_teacher:
+        teacher = load_policy(Path(teacher_dir) if teacher_dir else SHIPPED_TEACHER)
+        if teacher.sha256 not in {pol.sha256 for pol in policies}:
+            policies.append(dataclasses.replace(teacher, act=None))
+    names = [pol.name for pol in policies]
+    for pol in policies:  # distinct row names: the file or folder where the kinds repeat
+        if names.count(pol.name) > 1:
+            pol.name = f"{pol.name}: {pol.source}"
+    n_jobs = min(len(policies), jobs if jobs > 0 else (os.cpu_count() or 1))
+    ladders = Parallel(n_jobs=n_jobs)(delayed(_ladders_of)(pol.source, cfg) for pol in policies)
+    result = {"format": FORMAT, "version": VERSION, "schema": SCHEMA, "treegen_version": __version__,
+              "config": _config_dict(cfg),
+              "axes": {a: {"description": AXES[a].description, "unit": AXES[a].unit, "levels": list(cfg.ladder(a))}
+                       for a in cfg.axes},
+              "policies": {}}
+    for pol, axes in zip(policies, ladders):
+        result["policies"][pol.name] = {"source": pol.source, "kind": pol.kind, "sha256": pol.sha256, "axes": axes}
     return result
+
+
+def _ladders_of(source: str, cfg: RobustnessConfig) -> dict:
+    """Load one policy (in this process) and run its ladders."""
+    pol = load_policy(source)
+    try:
+        return run_ladders(pol.act, cfg)
+    finally:
+        if pol.close:
+            pol.close()
 
 
 def _config_dict(cfg: RobustnessConfig) -> dict:
