@@ -12,6 +12,7 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -238,6 +239,8 @@ def robustness(policy_paths, cfg: RobustnessConfig, teacher_dir=None, with_teach
         if names.count(pol.name) > 1:
             pol.name = f"{pol.name}: {pol.source}"
     n_jobs = min(len(policies), jobs if jobs > 0 else (os.cpu_count() or 1))
+    # loky restarts a worker whose memory grew (hundreds of MuJoCo models per policy) and warns; it is harmless
+    warnings.filterwarnings("ignore", message="A worker stopped while some jobs were given", category=UserWarning)
     ladders = Parallel(n_jobs=n_jobs)(delayed(_ladders_of)(pol.source, cfg) for pol in policies)
     result = {"format": FORMAT, "version": VERSION, "schema": SCHEMA, "treegen_version": __version__,
               "config": _config_dict(cfg),
