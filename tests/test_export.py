@@ -197,21 +197,31 @@ def test_c_export_compiles_clean_with_every_warning(tmp_path, level):
 
 
 def test_c_export_calls_nothing_and_holds_no_state(tmp_path):
-    """No function call at all in the source (so no recursion, no libc), nothing undefined in the object, and no
-    writable data (built as position-independent code, where pointer tables would land in .data.rel.ro)."""
+    """Calls only to functions the file defines, none of them calling itself or a caller (so no recursion, no
+    libc), nothing undefined in the object, and no writable data (built as position-independent code, where
+    pointer tables would land in .data.rel.ro)."""
     from pycparser import c_ast, c_parser
 
     c_file = GENERATED / "c" / "treegen_controller.c"
-    pre = subprocess.run([c_compiler(), "-E", "-P", "-std=c99", f"-I{c_file.parent}", str(c_file)],
+    pre = subprocess.run([c_compiler(), "-E", "-P", "-std=c99", "-D__asm__(x)=", f"-I{c_file.parent}", str(c_file)],
                          capture_output=True, text=True, check=True).stdout
-    calls = []
+    calls: dict[str, set] = {}
 
     class Calls(c_ast.NodeVisitor):
+        def visit_FuncDef(self, node):
+            self.current = node.decl.name
+            calls[self.current] = set()
+            self.generic_visit(node)
+
         def visit_FuncCall(self, node):
-            calls.append(node.name.name)
+            calls[self.current].add(node.name.name)
 
     Calls().visit(c_parser.CParser().parse(pre))
-    assert calls == []
+    assert calls["treegen_controller_act"] <= {"rounded"}
+    assert calls["treegen_controller_self_test"] == {"treegen_controller_act"}
+    assert all(callees <= set(calls) for callees in calls.values()), calls
+    leaves = {f for f, callees in calls.items() if not callees}
+    assert all(callees <= leaves | {"treegen_controller_act"} for callees in calls.values()), "a call chain deeper than 2"
     obj = _compile_object(c_file, tmp_path, STRICT + ["-O2", "-fPIC"])
     nm = subprocess.run(["nm", "--undefined-only", str(obj)], capture_output=True, text=True)
     sections = subprocess.run(["objdump", "-h", str(obj)], capture_output=True, text=True)
@@ -242,10 +252,17 @@ def _odd_tree_dict(kind: str) -> dict:
              {"id": 1, "feature": 1, "threshold": -1e300, "left": 3, "right": 4, "missing": "left"},
              {"id": 2, "feature": 2, "threshold": 3.5e38, "left": 5, "right": 6, "missing": "left"},
              {"id": 3, "value": -1.0}, {"id": 4, "value": -0.0}, {"id": 5, "value": 0.5}, {"id": 6, "value": 1.0}]
+    if kind == "affine_mixed":  # laws with a -0.0 bias, a bias beyond the bounds, 1e300 and 1e-300 coefficients
+        nodes[4] = {"id": 4, "value": -0.0, "law": [{"feature": 2, "coefficient": 1.0}]}
+        nodes[5] = {"id": 5, "value": 40.0, "law": [{"feature": 0, "coefficient": -2.5},
+                                                    {"feature": 1, "coefficient": 1e300},
+                                                    {"feature": 2, "coefficient": 1e-300},
+                                                    {"feature": 0, "coefficient": 0.0}]}
+        base = {**base, "version": 2, "semantics": {**base["semantics"], "leaf": tree_mod.LEAF_RULE}}
     return {**base, "inputs": ["p", "q", "unused"], "features": features, "nodes": nodes}
 
 
-@pytest.mark.parametrize("kind", ["leaf", "mixed"])
+@pytest.mark.parametrize("kind", ["leaf", "mixed", "affine_mixed"])
 def test_unusual_trees_export_and_agree(tmp_path, kind):
     tree_path = tmp_path / "tree.json"
     tree_mod.save(tree_mod.from_dict(_odd_tree_dict(kind)), tree_path)
@@ -263,6 +280,7 @@ def test_unusual_trees_export_and_agree(tmp_path, kind):
     batch = CBatch(c_file, tree, tmp_path, STRICT + EXTRA_WARNINGS + ["-O2"], kind)
     assert same(batch.act(states), expected).all()
     assert (batch.leaves(states)[0] == tree.apply(states)).all()
+    assert batch.self_test() == 0
     fmu_platform()
     fmu = export(tree_path, "fmu", tmp_path / "fmu")[0]
     from fmpy.validation import validate_fmu
