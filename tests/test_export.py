@@ -23,6 +23,7 @@ from treegen.cli import main as cli_main
 from treegen.errors import TreegenError
 from treegen.export import export, render
 from treegen.export.formatting import identifier, number
+from treegen.export.regenerate import COMMENTS as REGENERATE_COMMENTS
 from treegen.export.regenerate import regenerate
 
 
@@ -108,11 +109,11 @@ def test_generated_is_not_stale():
     tree = tree_mod.load(GENERATED / "tree.json")
     hint = "generated/ is stale: run python -m treegen.export.regenerate"
     for fmt in ("py", "c"):
-        for file_name, data in render(tree, fmt).items():
+        for file_name, data in render(tree, fmt, comments=REGENERATE_COMMENTS).items():
             assert (GENERATED / fmt / file_name).read_bytes() == data, f"{fmt}/{file_name}: {hint}"
     fmu_platform()
     for fmt in ("fmu", "fmu3"):
-        fresh = zipfile.ZipFile(io.BytesIO(render(tree, fmt)["treegen_controller.fmu"]))
+        fresh = zipfile.ZipFile(io.BytesIO(render(tree, fmt, comments=REGENERATE_COMMENTS)["treegen_controller.fmu"]))
         committed = zipfile.ZipFile(GENERATED / fmt / "treegen_controller.fmu")
         assert sorted(fresh.namelist()) == sorted(committed.namelist()), hint
         for member in fresh.namelist():

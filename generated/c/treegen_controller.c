@@ -22,7 +22,7 @@
 /* Double arithmetic without excess precision: FLT_EVAL_METHOD 0 or 1, or TS 18661-3's 16, 32, 64, which evaluate
  * double as double (gcc reports 16 in GNU mode with AVX512-FP16); 2 (x87) and -1 (unknown) are refused. */
 #if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 1 && FLT_EVAL_METHOD != 16 \
-    && FLT_EVAL_METHOD != 32 && FLT_EVAL_METHOD != 64
+  && FLT_EVAL_METHOD != 32 && FLT_EVAL_METHOD != 64
 #error "treegen_controller.c needs double arithmetic without excess precision (FLT_EVAL_METHOD 0), e.g. SSE2 on x86"
 #endif
 /* Pin: no fused multiply-add, whatever -ffp-contract or -march says (GCC ignores the standard pragma;
@@ -43,1156 +43,1175 @@
 static double rounded(double product)
 {
 #if defined(__GNUC__) && (defined(__x86_64__) || (defined(__i386__) && defined(__SSE2_MATH__)))
-    __asm__("" : "+x"(product));
+  __asm__("" : "+x"(product));
 #elif defined(__GNUC__) && defined(__aarch64__)
-    __asm__("" : "+w"(product));
+  __asm__("" : "+w"(product));
 #elif defined(__clang__)
-    volatile double stored = product; /* no register constraint known for this target: through memory */
-    product = stored;
+  volatile double stored = product; /* no register constraint known for this target: through memory */
+  product = stored;
 #endif
-    return product;
+  return product;
 }
 
 double treegen_controller_act(const double obs[TREEGEN_CONTROLLER_N_INPUTS])
 {
-    const double x = obs[0];
-    const double theta = obs[1];
-    const double x_dot = obs[2];
-    const double theta_dot = obs[3];
-    const double pole_urgency = theta + rounded(0.2 * theta_dot); /* feature 4 pole_urgency = 0.0 + 1.0 * theta + 0.2 * theta_dot */
-    if (!(x > 0.23508254438638687)) { /* node 0: IF x <= 0.23508254438638687 OR x is NaN */
-        if (!(pole_urgency > 0.007434439612552523)) { /* node 1: IF pole_urgency <= 0.00743443937972188 OR pole_urgency is NaN */
-            if (theta <= -0.011639063712209463) { /* node 2: IF theta <= -0.011639063712209463 */
-                if (theta <= -0.03315220586955547) { /* node 3: IF theta <= -0.03315220586955547 */
-                    if (x <= -0.5734784901142121) { /* node 4: IF x <= -0.573478490114212 */
-                        if (!(x_dot > 0.24007011204957962)) { /* node 5: IF x_dot <= 0.24007011204957962 OR x_dot is NaN */
-                            if (pole_urgency <= -0.10357357189059258) { /* node 6: IF pole_urgency <= -0.10357357561588287 */
-                                return 0.9339825361967087; /* leaf 7: THEN force = 0.9339825361967087 */
-                            } else { /* node 6: pole_urgency > -0.10357357561588287 OR pole_urgency is NaN */
-                                return 1.6718488136927288; /* leaf 8: THEN force = 1.6718488136927288 */
-                            }
-                        } else { /* node 5: x_dot > 0.24007011204957962 */
-                            if (theta_dot <= -0.9294143617153168) { /* node 9: IF theta_dot <= -0.9294143617153168 */
-                                return -0.7827835232019424; /* leaf 10: THEN force = -0.7827835232019424 */
-                            } else { /* node 9: theta_dot > -0.9294143617153168 OR theta_dot is NaN */
-                                return 0.08307526012261708; /* leaf 11: THEN force = 0.08307526012261708 */
-                            }
-                        }
-                    } else { /* node 4: x > -0.573478490114212 OR x is NaN */
-                        if (theta <= -0.05753149650990963) { /* node 12: IF theta <= -0.05753149837255478 */
-                            if (!(pole_urgency > -0.031052193604409695)) { /* node 13: IF pole_urgency <= -0.031052193604409695 OR pole_urgency is NaN */
-                                return -2.6611509641069313; /* leaf 14: THEN force = -2.6611509641069313 */
-                            } else { /* node 13: pole_urgency > -0.031052193604409695 */
-                                return -2.1023300391435624; /* leaf 15: THEN force = -2.1023300391435624 */
-                            }
-                        } else { /* node 12: theta > -0.05753149837255478 OR theta is NaN */
-                            if (x <= -0.29817302525043493) { /* node 16: IF x <= -0.2981730252504349 */
-                                return -0.9733215209906516; /* leaf 17: THEN force = -0.9733215209906516 */
-                            } else { /* node 16: x > -0.2981730252504349 OR x is NaN */
-                                return -2.0596998805890916; /* leaf 18: THEN force = -2.0596998805890916 */
-                            }
-                        }
-                    }
-                } else { /* node 3: theta > -0.03315220586955547 OR theta is NaN */
-                    if (x <= -0.33735261857509613) { /* node 19: IF x <= -0.3373526334762573 */
-                        if (!(theta_dot > -0.4181608408689499)) { /* node 20: IF theta_dot <= -0.4181608408689499 OR theta_dot is NaN */
-                            if (!(x_dot > 0.3465484827756881)) { /* node 21: IF x_dot <= 0.34654848277568817 OR x_dot is NaN */
-                                return -0.08862375606344465; /* leaf 22: THEN force = -0.08862375606344465 */
-                            } else { /* node 21: x_dot > 0.34654848277568817 */
-                                return -1.1549910329282285; /* leaf 23: THEN force = -1.1549910329282285 */
-                            }
-                        } else { /* node 20: theta_dot > -0.4181608408689499 */
-                            if (x <= -0.5466606318950653) { /* node 24: IF x <= -0.5466606616973877 */
-                                return 2.0009193132663596; /* leaf 25: THEN force = 2.0009193132663596 */
-                            } else { /* node 24: x > -0.5466606616973877 OR x is NaN */
-                                return 0.9023077664605808; /* leaf 26: THEN force = 0.9023077664605808 */
-                            }
-                        }
-                    } else { /* node 19: x > -0.3373526334762573 OR x is NaN */
-                        if (theta <= -0.02154126856476069) { /* node 27: IF theta <= -0.02154126949608326 */
-                            if (!(x_dot > 0.24821246415376663)) { /* node 28: IF x_dot <= 0.24821245670318604 OR x_dot is NaN */
-                                return -1.6908070135586195; /* leaf 29: THEN force = -1.6908070135586195 */
-                            } else { /* node 28: x_dot > 0.24821245670318604 */
-                                return -1.3563205733827413; /* leaf 30: THEN force = -1.3563205733827413 */
-                            }
-                        } else { /* node 27: theta > -0.02154126949608326 OR theta is NaN */
-                            if (!(x > 0.010735416319221256)) { /* node 31: IF x <= 0.010735416319221258 OR x is NaN */
-                                return -1.270149446844688; /* leaf 32: THEN force = -1.270149446844688 */
-                            } else { /* node 31: x > 0.010735416319221258 */
-                                return -0.7157056400210576; /* leaf 33: THEN force = -0.7157056400210576 */
-                            }
-                        }
-                    }
-                }
-            } else { /* node 2: theta > -0.011639063712209463 OR theta is NaN */
-                if (!(theta > 0.010854750405997036)) { /* node 34: IF theta <= 0.010854750405997038 OR theta is NaN */
-                    if (x <= -0.3607339411973954) { /* node 35: IF x <= -0.3607339411973953 */
-                        if (pole_urgency <= -0.10211435332894327) { /* node 36: IF pole_urgency <= -0.10211435705423355 */
-                            if (x_dot <= 0.29786603152751917) { /* node 37: IF x_dot <= 0.29786601662635803 */
-                                return 0.417248789469401; /* leaf 38: THEN force = 0.417248789469401 */
-                            } else { /* node 37: x_dot > 0.29786601662635803 OR x_dot is NaN */
-                                return -0.6237251072272878; /* leaf 39: THEN force = -0.6237251072272878 */
-                            }
-                        } else { /* node 36: pole_urgency > -0.10211435705423355 OR pole_urgency is NaN */
-                            if (pole_urgency <= -0.06152202375233174) { /* node 40: IF pole_urgency <= -0.06152202561497688 */
-                                return 1.2307572659650228; /* leaf 41: THEN force = 1.2307572659650228 */
-                            } else { /* node 40: pole_urgency > -0.06152202561497688 OR pole_urgency is NaN */
-                                return 1.9553548662286055; /* leaf 42: THEN force = 1.9553548662286055 */
-                            }
-                        }
-                    } else { /* node 35: x > -0.3607339411973953 OR x is NaN */
-                        if (!(x > 0.0024703392991796136)) { /* node 43: IF x <= 0.0024703392991796136 OR x is NaN */
-                            if (x <= -0.060559092089533806) { /* node 44: IF x <= -0.060559093952178955 */
-                                return -1.0617824506139457; /* leaf 45: THEN force = -1.0617824506139457 */
-                            } else { /* node 44: x > -0.060559093952178955 OR x is NaN */
-                                return -0.6554586216638382; /* leaf 46: THEN force = -0.6554586216638382 */
-                            }
-                        } else { /* node 43: x > 0.0024703392991796136 */
-                            if (!(x > 0.18493393808603287)) { /* node 47: IF x <= 0.18493393808603287 OR x is NaN */
-                                return 0.11630280562019421; /* leaf 48: THEN force = 0.11630280562019421 */
-                            } else { /* node 47: x > 0.18493393808603287 */
-                                return -1.460787459023017; /* leaf 49: THEN force = -1.460787459023017 */
-                            }
-                        }
-                    }
-                } else { /* node 34: theta > 0.010854750405997038 */
-                    if (pole_urgency <= -0.07177314534783365) { /* node 50: IF pole_urgency <= -0.07177314534783363 */
-                        if (!(x > -0.023613429628312588)) { /* node 51: IF x <= -0.023613430559635162 OR x is NaN */
-                            if (x <= -0.39850218594074255) { /* node 52: IF x <= -0.3985022008419037 */
-                                return 0.563527788670099; /* leaf 53: THEN force = 0.563527788670099 */
-                            } else { /* node 52: x > -0.3985022008419037 OR x is NaN */
-                                return -0.5281799477960883; /* leaf 54: THEN force = -0.5281799477960883 */
-                            }
-                        } else { /* node 51: x > -0.023613430559635162 */
-                            if (pole_urgency <= -0.15941674262285235) { /* node 55: IF pole_urgency <= -0.15941675007343292 */
-                                return -0.31394568458710786; /* leaf 56: THEN force = -0.31394568458710786 */
-                            } else { /* node 55: pole_urgency > -0.15941675007343292 OR pole_urgency is NaN */
-                                return 0.47435585409554776; /* leaf 57: THEN force = 0.47435585409554776 */
-                            }
-                        }
-                    } else { /* node 50: pole_urgency > -0.07177314534783363 OR pole_urgency is NaN */
-                        if (x_dot <= 0.0699629969894886) { /* node 58: IF x_dot <= 0.0699629932641983 */
-                            if (x <= -0.22519800812006) { /* node 59: IF x <= -0.22519801557064056 */
-                                return 1.4656046572152848; /* leaf 60: THEN force = 1.4656046572152848 */
-                            } else { /* node 59: x > -0.22519801557064056 OR x is NaN */
-                                return -0.2837914079476503; /* leaf 61: THEN force = -0.2837914079476503 */
-                            }
-                        } else { /* node 58: x_dot > 0.0699629932641983 OR x_dot is NaN */
-                            if (!(pole_urgency > -0.029052588157355785)) { /* node 62: IF pole_urgency <= -0.029052588157355785 OR pole_urgency is NaN */
-                                return 0.3796246088799331; /* leaf 63: THEN force = 0.3796246088799331 */
-                            } else { /* node 62: pole_urgency > -0.029052588157355785 */
-                                return 1.5769641495015307; /* leaf 64: THEN force = 1.5769641495015307 */
-                            }
-                        }
-                    }
-                }
+  const double x = obs[0];
+  const double theta = obs[1];
+  const double x_dot = obs[2];
+  const double theta_dot = obs[3];
+  const double pole_urgency = theta + rounded(0.2 * theta_dot); /* feature 4 pole_urgency = 0.0 + 1.0 * theta + 0.2 * theta_dot */
+  if (!(x > 0.23508254438638687)) { /* node 0: IF x <= 0.23508254438638687 OR x is NaN */
+    if (!(pole_urgency > 0.007434439612552523)) { /* node 1: IF pole_urgency <= 0.00743443937972188 OR pole_urgency is NaN */
+      if (theta <= -0.011639063712209463) { /* node 2: IF theta <= -0.011639063712209463 */
+        if (theta <= -0.03315220586955547) { /* node 3: IF theta <= -0.03315220586955547 */
+          if (x <= -0.5734784901142121) { /* node 4: IF x <= -0.573478490114212 */
+            if (!(x_dot > 0.24007011204957962)) { /* node 5: IF x_dot <= 0.24007011204957962 OR x_dot is NaN */
+              if (pole_urgency <= -0.10357357189059258) { /* node 6: IF pole_urgency <= -0.10357357561588287 */
+                return 0.9339825361967087; /* leaf 7: THEN force = 0.9339825361967087 */
+              } else { /* node 6: pole_urgency > -0.10357357561588287 OR pole_urgency is NaN */
+                return 1.6718488136927288; /* leaf 8: THEN force = 1.6718488136927288 */
+              }
+            } else { /* node 5: x_dot > 0.24007011204957962 */
+              if (theta_dot <= -0.9294143617153168) { /* node 9: IF theta_dot <= -0.9294143617153168 */
+                return -0.7827835232019424; /* leaf 10: THEN force = -0.7827835232019424 */
+              } else { /* node 9: theta_dot > -0.9294143617153168 OR theta_dot is NaN */
+                return 0.08307526012261708; /* leaf 11: THEN force = 0.08307526012261708 */
+              }
             }
-        } else { /* node 1: pole_urgency > 0.00743443937972188 */
-            if (!(pole_urgency > 0.17464735358953473)) { /* node 65: IF pole_urgency <= 0.17464734613895416 OR pole_urgency is NaN */
-                if (theta <= -0.009598494973033667) { /* node 66: IF theta <= -0.009598494973033667 */
-                    if (theta <= -0.03638976626098156) { /* node 67: IF theta <= -0.03638976626098156 */
-                        if (x <= -0.4040477424860001) { /* node 68: IF x <= -0.40404775738716125 */
-                            if (!(x > -0.5095480978488923)) { /* node 69: IF x <= -0.509548082947731 OR x is NaN */
-                                return 2.0454330891370773; /* leaf 70: THEN force = 2.0454330891370773 */
-                            } else { /* node 69: x > -0.509548082947731 */
-                                return 0.6372090322630746; /* leaf 71: THEN force = 0.6372090322630746 */
-                            }
-                        } else { /* node 68: x > -0.40404775738716125 OR x is NaN */
-                            if (theta <= -0.05127155967056752) { /* node 72: IF theta <= -0.05127156153321266 */
-                                return -1.197812430784562; /* leaf 73: THEN force = -1.197812430784562 */
-                            } else { /* node 72: theta > -0.05127156153321266 OR theta is NaN */
-                                return -0.7139084134366627; /* leaf 74: THEN force = -0.7139084134366627 */
-                            }
-                        }
-                    } else { /* node 67: theta > -0.03638976626098156 OR theta is NaN */
-                        if (x <= -0.385024979710579) { /* node 75: IF x <= -0.3850249946117401 */
-                            if (!(x > -0.5099561512470246)) { /* node 76: IF x <= -0.5099561810493469 OR x is NaN */
-                                return 2.3325821359952292; /* leaf 77: THEN force = 2.3325821359952292 */
-                            } else { /* node 76: x > -0.5099561810493469 */
-                                return 1.4744180596393088; /* leaf 78: THEN force = 1.4744180596393088 */
-                            }
-                        } else { /* node 75: x > -0.3850249946117401 OR x is NaN */
-                            if (x <= -0.05824843235313893) { /* node 79: IF x <= -0.05824843421578407 */
-                                return -0.4341674368127387; /* leaf 80: THEN force = -0.4341674368127387 */
-                            } else { /* node 79: x > -0.05824843421578407 OR x is NaN */
-                                return 0.21676867593761745; /* leaf 81: THEN force = 0.21676867593761745 */
-                            }
-                        }
-                    }
-                } else { /* node 66: theta > -0.009598494973033667 OR theta is NaN */
-                    if (!(theta > 0.03204326890408992)) { /* node 82: IF theta <= 0.03204326890408993 OR theta is NaN */
-                        if (x <= -0.33475334942340856) { /* node 83: IF x <= -0.3347533494234085 */
-                            if (!(x > -0.43191219866275793)) { /* node 84: IF x <= -0.43191221356391907 OR x is NaN */
-                                return 2.515944601768671; /* leaf 85: THEN force = 2.515944601768671 */
-                            } else { /* node 84: x > -0.43191221356391907 */
-                                return 1.845871635948319; /* leaf 86: THEN force = 1.845871635948319 */
-                            }
-                        } else { /* node 83: x > -0.3347533494234085 OR x is NaN */
-                            if (pole_urgency <= 0.06311175599694252) { /* node 87: IF pole_urgency <= 0.06311175227165222 */
-                                return 0.43582080115077393; /* leaf 88: THEN force = 0.43582080115077393 */
-                            } else { /* node 87: pole_urgency > 0.06311175227165222 OR pole_urgency is NaN */
-                                return 0.9479929074693891; /* leaf 89: THEN force = 0.9479929074693891 */
-                            }
-                        }
-                    } else { /* node 82: theta > 0.03204326890408993 */
-                        if (!(theta > 0.04437419585883617)) { /* node 90: IF theta <= 0.044374195858836174 OR theta is NaN */
-                            if (x <= -0.185684509575367) { /* node 91: IF x <= -0.18568451702594757 */
-                                return 2.137109919505961; /* leaf 92: THEN force = 2.137109919505961 */
-                            } else { /* node 91: x > -0.18568451702594757 OR x is NaN */
-                                return 1.4333886067004915; /* leaf 93: THEN force = 1.4333886067004915 */
-                            }
-                        } else { /* node 90: theta > 0.044374195858836174 */
-                            if (!(theta > 0.05490628443658351)) { /* node 94: IF theta <= 0.05490628257393837 OR theta is NaN */
-                                return 2.068142246739611; /* leaf 95: THEN force = 2.068142246739611 */
-                            } else { /* node 94: theta > 0.05490628257393837 */
-                                return 2.5549920678616846; /* leaf 96: THEN force = 2.5549920678616846 */
-                            }
-                        }
-                    }
-                }
-            } else { /* node 65: pole_urgency > 0.17464734613895416 */
-                if (theta <= -0.022200045175850395) { /* node 97: IF theta <= -0.022200046107172966 */
-                    if (theta <= -0.04407368041574956) { /* node 98: IF theta <= -0.0440736822783947 */
-                        if (!(pole_urgency > 0.3763331621885299)) { /* node 99: IF pole_urgency <= 0.37633316218852997 OR pole_urgency is NaN */
-                            if (theta <= -0.05456742830574513) { /* node 100: IF theta <= -0.054567428305745125 */
-                                return -0.4714336808966963; /* leaf 101: THEN force = -0.4714336808966963 */
-                            } else { /* node 100: theta > -0.054567428305745125 OR theta is NaN */
-                                return 0.10657710805354477; /* leaf 102: THEN force = 0.10657710805354477 */
-                            }
-                        } else { /* node 99: pole_urgency > 0.37633316218852997 */
-                            if (!(x > 0.014373673591762781)) { /* node 103: IF x <= 0.014373673126101494 OR x is NaN */
-                                return 1.7108567394316196; /* leaf 104: THEN force = 1.7108567394316196 */
-                            } else { /* node 103: x > 0.014373673126101494 */
-                                return -0.06969660520553589; /* leaf 105: THEN force = -0.06969660520553589 */
-                            }
-                        }
-                    } else { /* node 98: theta > -0.0440736822783947 OR theta is NaN */
-                        if (!(pole_urgency > 0.37645967304706573)) { /* node 106: IF pole_urgency <= 0.37645967304706573 OR pole_urgency is NaN */
-                            if (x <= -0.38847865164279943) { /* node 107: IF x <= -0.3884786516427994 */
-                                return 1.9223918036410683; /* leaf 108: THEN force = 1.9223918036410683 */
-                            } else { /* node 107: x > -0.3884786516427994 OR x is NaN */
-                                return 0.7209982700890797; /* leaf 109: THEN force = 0.7209982700890797 */
-                            }
-                        } else { /* node 106: pole_urgency > 0.37645967304706573 */
-                            if (!(theta_dot > 2.251242756843567)) { /* node 110: IF theta_dot <= 2.251242756843567 OR theta_dot is NaN */
-                                return 1.617335897116434; /* leaf 111: THEN force = 1.617335897116434 */
-                            } else { /* node 110: theta_dot > 2.251242756843567 */
-                                return 2.405005239305042; /* leaf 112: THEN force = 2.405005239305042 */
-                            }
-                        }
-                    }
-                } else { /* node 97: theta > -0.022200046107172966 OR theta is NaN */
-                    if (theta <= -0.0031910751713439822) { /* node 113: IF theta <= -0.003191075287759304 */
-                        if (!(pole_urgency > 0.3855621069669723)) { /* node 114: IF pole_urgency <= 0.38556209206581116 OR pole_urgency is NaN */
-                            if (x <= -0.05720406211912633) { /* node 115: IF x <= -0.05720406398177147 */
-                                return 1.0770756895617637; /* leaf 116: THEN force = 1.0770756895617637 */
-                            } else { /* node 115: x > -0.05720406398177147 OR x is NaN */
-                                return 1.4784406499411542; /* leaf 117: THEN force = 1.4784406499411542 */
-                            }
-                        } else { /* node 114: pole_urgency > 0.38556209206581116 */
-                            if (!(pole_urgency > 0.42798544466495514)) { /* node 118: IF pole_urgency <= 0.42798542976379395 OR pole_urgency is NaN */
-                                return 1.9889895442174748; /* leaf 119: THEN force = 1.9889895442174748 */
-                            } else { /* node 118: pole_urgency > 0.42798542976379395 */
-                                return 2.635250629163256; /* leaf 120: THEN force = 2.635250629163256 */
-                            }
-                        }
-                    } else { /* node 113: theta > -0.003191075287759304 OR theta is NaN */
-                        if (pole_urgency <= 0.21891614049673078) { /* node 121: IF pole_urgency <= 0.2189161404967308 */
-                            if (x_dot <= -0.46571590006351476) { /* node 122: IF x_dot <= -0.4657159149646759 */
-                                return 0.8037249719373505; /* leaf 123: THEN force = 0.8037249719373505 */
-                            } else { /* node 122: x_dot > -0.4657159149646759 OR x_dot is NaN */
-                                return 1.7400059236903784; /* leaf 124: THEN force = 1.7400059236903784 */
-                            }
-                        } else { /* node 121: pole_urgency > 0.2189161404967308 OR pole_urgency is NaN */
-                            if (x <= -0.08010948821902275) { /* node 125: IF x <= -0.08010948821902275 */
-                                return 1.7337100202962756; /* leaf 126: THEN force = 1.7337100202962756 */
-                            } else { /* node 125: x > -0.08010948821902275 OR x is NaN */
-                                return 2.1242251614365637; /* leaf 127: THEN force = 2.1242251614365637 */
-                            }
-                        }
-                    }
-                }
+          } else { /* node 4: x > -0.573478490114212 OR x is NaN */
+            if (theta <= -0.05753149650990963) { /* node 12: IF theta <= -0.05753149837255478 */
+              if (!(pole_urgency > -0.031052193604409695)) { /* node 13: IF pole_urgency <= -0.031052193604409695 OR pole_urgency is NaN */
+                return -2.6611509641069313; /* leaf 14: THEN force = -2.6611509641069313 */
+              } else { /* node 13: pole_urgency > -0.031052193604409695 */
+                return -2.1023300391435624; /* leaf 15: THEN force = -2.1023300391435624 */
+              }
+            } else { /* node 12: theta > -0.05753149837255478 OR theta is NaN */
+              if (x <= -0.29817302525043493) { /* node 16: IF x <= -0.2981730252504349 */
+                return -0.9733215209906516; /* leaf 17: THEN force = -0.9733215209906516 */
+              } else { /* node 16: x > -0.2981730252504349 OR x is NaN */
+                return -2.0596998805890916; /* leaf 18: THEN force = -2.0596998805890916 */
+              }
             }
+          }
+        } else { /* node 3: theta > -0.03315220586955547 OR theta is NaN */
+          if (x <= -0.33735261857509613) { /* node 19: IF x <= -0.3373526334762573 */
+            if (!(theta_dot > -0.4181608408689499)) { /* node 20: IF theta_dot <= -0.4181608408689499 OR theta_dot is NaN */
+              if (!(x_dot > 0.3465484827756881)) { /* node 21: IF x_dot <= 0.34654848277568817 OR x_dot is NaN */
+                return -0.08862375606344465; /* leaf 22: THEN force = -0.08862375606344465 */
+              } else { /* node 21: x_dot > 0.34654848277568817 */
+                return -1.1549910329282285; /* leaf 23: THEN force = -1.1549910329282285 */
+              }
+            } else { /* node 20: theta_dot > -0.4181608408689499 */
+              if (x <= -0.5466606318950653) { /* node 24: IF x <= -0.5466606616973877 */
+                return 2.0009193132663596; /* leaf 25: THEN force = 2.0009193132663596 */
+              } else { /* node 24: x > -0.5466606616973877 OR x is NaN */
+                return 0.9023077664605808; /* leaf 26: THEN force = 0.9023077664605808 */
+              }
+            }
+          } else { /* node 19: x > -0.3373526334762573 OR x is NaN */
+            if (theta <= -0.02154126856476069) { /* node 27: IF theta <= -0.02154126949608326 */
+              if (!(x_dot > 0.24821246415376663)) { /* node 28: IF x_dot <= 0.24821245670318604 OR x_dot is NaN */
+                return -1.6908070135586195; /* leaf 29: THEN force = -1.6908070135586195 */
+              } else { /* node 28: x_dot > 0.24821245670318604 */
+                return -1.3563205733827413; /* leaf 30: THEN force = -1.3563205733827413 */
+              }
+            } else { /* node 27: theta > -0.02154126949608326 OR theta is NaN */
+              if (!(x > 0.010735416319221256)) { /* node 31: IF x <= 0.010735416319221258 OR x is NaN */
+                return -1.270149446844688; /* leaf 32: THEN force = -1.270149446844688 */
+              } else { /* node 31: x > 0.010735416319221258 */
+                return -0.7157056400210576; /* leaf 33: THEN force = -0.7157056400210576 */
+              }
+            }
+          }
         }
-    } else { /* node 0: x > 0.23508254438638687 */
-        if (!(pole_urgency > 0.1423899605870247)) { /* node 128: IF pole_urgency <= 0.1423899531364441 OR pole_urgency is NaN */
-            if (x <= 0.3273214548826217) { /* node 129: IF x <= 0.32732143998146057 */
-                if (!(pole_urgency > -0.027571595273911953)) { /* node 130: IF pole_urgency <= -0.027571596205234528 OR pole_urgency is NaN */
-                    if (!(theta > 0.014993550721555948)) { /* node 131: IF theta <= 0.014993550255894661 OR theta is NaN */
-                        if (theta <= -0.015354477334767582) { /* node 132: IF theta <= -0.015354477800428867 */
-                            if (theta <= -0.029774471186101437) { /* node 133: IF theta <= -0.029774471186101437 */
-                                return -2.878373664968154; /* leaf 134: THEN force = -2.878373664968154 */
-                            } else { /* node 133: theta > -0.029774471186101437 OR theta is NaN */
-                                return -2.735879901875841; /* leaf 135: THEN force = -2.735879901875841 */
-                            }
-                        } else { /* node 132: theta > -0.015354477800428867 OR theta is NaN */
-                            if (x <= 0.28233905136585236) { /* node 136: IF x <= 0.28233905136585236 */
-                                return -2.1902444427077836; /* leaf 137: THEN force = -2.1902444427077836 */
-                            } else { /* node 136: x > 0.28233905136585236 OR x is NaN */
-                                return -2.6666271248950233; /* leaf 138: THEN force = -2.6666271248950233 */
-                            }
-                        }
-                    } else { /* node 131: theta > 0.014993550255894661 */
-                        if (!(theta > 0.038851266726851456)) { /* node 139: IF theta <= 0.03885126672685146 OR theta is NaN */
-                            if (pole_urgency <= -0.2068731859326363) { /* node 140: IF pole_urgency <= -0.20687319338321686 */
-                                return -2.7548723419507346; /* leaf 141: THEN force = -2.7548723419507346 */
-                            } else { /* node 140: pole_urgency > -0.20687319338321686 OR pole_urgency is NaN */
-                                return -1.7794507328481948; /* leaf 142: THEN force = -1.7794507328481948 */
-                            }
-                        } else { /* node 139: theta > 0.03885126672685146 */
-                            if (!(x > 0.29259319603443146)) { /* node 143: IF x <= 0.29259319603443146 OR x is NaN */
-                                return 0.11121193766593933; /* leaf 144: THEN force = 0.11121193766593933 */
-                            } else { /* node 143: x > 0.29259319603443146 */
-                                return -2.0288355350494385; /* leaf 145: THEN force = -2.0288355350494385 */
-                            }
-                        }
-                    }
-                } else { /* node 130: pole_urgency > -0.027571596205234528 */
-                    if (!(theta > 0.03117179777473211)) { /* node 146: IF theta <= 0.031171797774732113 OR theta is NaN */
-                        if (!(x > 0.2882196456193924)) { /* node 147: IF x <= 0.2882196456193924 OR x is NaN */
-                            if (theta <= -0.01519908430054784) { /* node 148: IF theta <= -0.015199084300547838 */
-                                return -2.084237184524536; /* leaf 149: THEN force = -2.084237184524536 */
-                            } else { /* node 148: theta > -0.015199084300547838 OR theta is NaN */
-                                return -1.2467605143444993; /* leaf 150: THEN force = -1.2467605143444993 */
-                            }
-                        } else { /* node 147: x > 0.2882196456193924 */
-                            if (!(pole_urgency > 0.09375982359051704)) { /* node 151: IF pole_urgency <= 0.09375981986522675 OR pole_urgency is NaN */
-                                return -2.273633984084695; /* leaf 152: THEN force = -2.273633984084695 */
-                            } else { /* node 151: pole_urgency > 0.09375981986522675 */
-                                return -1.5131007024220058; /* leaf 153: THEN force = -1.5131007024220058 */
-                            }
-                        }
-                    } else { /* node 146: theta > 0.031171797774732113 */
-                        if (!(x > 0.29514347016811365)) { /* node 154: IF x <= 0.2951434701681137 OR x is NaN */
-                            if (x <= 0.26371960341930384) { /* node 155: IF x <= 0.2637195885181427 */
-                                return 0.5875037287672361; /* leaf 156: THEN force = 0.5875037287672361 */
-                            } else { /* node 155: x > 0.2637195885181427 OR x is NaN */
-                                return 0.10502898118769129; /* leaf 157: THEN force = 0.10502898118769129 */
-                            }
-                        } else { /* node 154: x > 0.2951434701681137 */
-                            if (theta_dot <= -0.27578775584697723) { /* node 158: IF theta_dot <= -0.2757877707481384 */
-                                return -2.5005173683166504; /* leaf 159: THEN force = -2.5005173683166504 */
-                            } else { /* node 158: theta_dot > -0.2757877707481384 OR theta_dot is NaN */
-                                return -0.9032444572076201; /* leaf 160: THEN force = -0.9032444572076201 */
-                            }
-                        }
-                    }
-                }
-            } else { /* node 129: x > 0.32732143998146057 OR x is NaN */
-                if (!(pole_urgency > 0.0988478846848011)) { /* node 161: IF pole_urgency <= 0.0988478846848011 OR pole_urgency is NaN */
-                    if (x <= 0.4057056754827499) { /* node 162: IF x <= 0.40570567548274994 */
-                        if (!(theta > 0.030060223303735253)) { /* node 163: IF theta <= 0.030060223303735256 OR theta is NaN */
-                            if (!(pole_urgency > -0.006327834213152529)) { /* node 164: IF pole_urgency <= -0.0063278344459831715 OR pole_urgency is NaN */
-                                return -2.854408361623141; /* leaf 165: THEN force = -2.854408361623141 */
-                            } else { /* node 164: pole_urgency > -0.0063278344459831715 */
-                                return -2.5420774989280837; /* leaf 166: THEN force = -2.5420774989280837 */
-                            }
-                        } else { /* node 163: theta > 0.030060223303735256 */
-                            if (x_dot <= -0.05214128829538823) { /* node 167: IF x_dot <= -0.05214128829538822 */
-                                return -2.745706230401993; /* leaf 168: THEN force = -2.745706230401993 */
-                            } else { /* node 167: x_dot > -0.05214128829538822 OR x_dot is NaN */
-                                return -1.9165760739283129; /* leaf 169: THEN force = -1.9165760739283129 */
-                            }
-                        }
-                    } else { /* node 162: x > 0.40570567548274994 OR x is NaN */
-                        if (!(pole_urgency > -0.02192186657339335)) { /* node 170: IF pole_urgency <= -0.02192186750471592 OR pole_urgency is NaN */
-                            if (x <= 0.4666633754968643) { /* node 171: IF x <= 0.4666633754968643 */
-                                return -2.9672825242754675; /* leaf 172: THEN force = -2.9672825242754675 */
-                            } else { /* node 171: x > 0.4666633754968643 OR x is NaN */
-                                return -2.9967205939789165; /* leaf 173: THEN force = -2.9967205939789165 */
-                            }
-                        } else { /* node 170: pole_urgency > -0.02192186750471592 */
-                            if (x <= 0.5454289615154265) { /* node 174: IF x <= 0.5454289615154266 */
-                                return -2.814423314500802; /* leaf 175: THEN force = -2.814423314500802 */
-                            } else { /* node 174: x > 0.5454289615154266 OR x is NaN */
-                                return -2.9764036899280857; /* leaf 176: THEN force = -2.9764036899280857 */
-                            }
-                        }
-                    }
-                } else { /* node 161: pole_urgency > 0.0988478846848011 */
-                    if (x <= 0.4643149226903915) { /* node 177: IF x <= 0.46431490778923035 */
-                        if (x <= 0.3667690604925155) { /* node 178: IF x <= 0.36676906049251556 */
-                            if (!(theta > 0.035415658727288246)) { /* node 179: IF theta <= 0.035415658727288246 OR theta is NaN */
-                                return -1.7964640990743097; /* leaf 180: THEN force = -1.7964640990743097 */
-                            } else { /* node 179: theta > 0.035415658727288246 */
-                                return -0.7236724913120269; /* leaf 181: THEN force = -0.7236724913120269 */
-                            }
-                        } else { /* node 178: x > 0.36676906049251556 OR x is NaN */
-                            if (!(pole_urgency > 0.1262831017374992)) { /* node 182: IF pole_urgency <= 0.12628310173749924 OR pole_urgency is NaN */
-                                return -2.279521513629604; /* leaf 183: THEN force = -2.279521513629604 */
-                            } else { /* node 182: pole_urgency > 0.12628310173749924 */
-                                return -1.9153477677277155; /* leaf 184: THEN force = -1.9153477677277155 */
-                            }
-                        }
-                    } else { /* node 177: x > 0.46431490778923035 OR x is NaN */
-                        if (x <= 0.5846330225467682) { /* node 185: IF x <= 0.5846329927444458 */
-                            if (x_dot <= -0.3126773089170456) { /* node 186: IF x_dot <= -0.3126773238182068 */
-                                return -2.7327916902654312; /* leaf 187: THEN force = -2.7327916902654312 */
-                            } else { /* node 186: x_dot > -0.3126773238182068 OR x_dot is NaN */
-                                return -2.49564348326789; /* leaf 188: THEN force = -2.49564348326789 */
-                            }
-                        } else { /* node 185: x > 0.5846329927444458 OR x is NaN */
-                            if (x <= 0.705835610628128) { /* node 189: IF x <= 0.705835610628128 */
-                                return -2.819843444824219; /* leaf 190: THEN force = -2.819843444824219 */
-                            } else { /* node 189: x > 0.705835610628128 OR x is NaN */
-                                return -2.9729089826345443; /* leaf 191: THEN force = -2.9729089826345443 */
-                            }
-                        }
-                    }
-                }
+      } else { /* node 2: theta > -0.011639063712209463 OR theta is NaN */
+        if (!(theta > 0.010854750405997036)) { /* node 34: IF theta <= 0.010854750405997038 OR theta is NaN */
+          if (x <= -0.3607339411973954) { /* node 35: IF x <= -0.3607339411973953 */
+            if (pole_urgency <= -0.10211435332894327) { /* node 36: IF pole_urgency <= -0.10211435705423355 */
+              if (x_dot <= 0.29786603152751917) { /* node 37: IF x_dot <= 0.29786601662635803 */
+                return 0.417248789469401; /* leaf 38: THEN force = 0.417248789469401 */
+              } else { /* node 37: x_dot > 0.29786601662635803 OR x_dot is NaN */
+                return -0.6237251072272878; /* leaf 39: THEN force = -0.6237251072272878 */
+              }
+            } else { /* node 36: pole_urgency > -0.10211435705423355 OR pole_urgency is NaN */
+              if (pole_urgency <= -0.06152202375233174) { /* node 40: IF pole_urgency <= -0.06152202561497688 */
+                return 1.2307572659650228; /* leaf 41: THEN force = 1.2307572659650228 */
+              } else { /* node 40: pole_urgency > -0.06152202561497688 OR pole_urgency is NaN */
+                return 1.9553548662286055; /* leaf 42: THEN force = 1.9553548662286055 */
+              }
             }
-        } else { /* node 128: pole_urgency > 0.1423899531364441 */
-            if (!(x > 0.482160821557045)) { /* node 192: IF x <= 0.482160821557045 OR x is NaN */
-                if (!(pole_urgency > 0.34562768042087555)) { /* node 193: IF pole_urgency <= 0.34562768042087555 OR pole_urgency is NaN */
-                    if (x <= 0.29195944964885706) { /* node 194: IF x <= 0.2919594496488571 */
-                        if (!(theta > 0.001612771244253963)) { /* node 195: IF theta <= 0.0016127711860463023 OR theta is NaN */
-                            if (!(pole_urgency > 0.30565725266933436)) { /* node 196: IF pole_urgency <= 0.3056572526693344 OR pole_urgency is NaN */
-                                return -0.7357143075377853; /* leaf 197: THEN force = -0.7357143075377853 */
-                            } else { /* node 196: pole_urgency > 0.3056572526693344 */
-                                return 0.251987062394619; /* leaf 198: THEN force = 0.251987062394619 */
-                            }
-                        } else { /* node 195: theta > 0.0016127711860463023 */
-                            if (!(theta > 0.025186319835484028)) { /* node 199: IF theta <= 0.025186318904161453 OR theta is NaN */
-                                return -0.1476658262086637; /* leaf 200: THEN force = -0.1476658262086637 */
-                            } else { /* node 199: theta > 0.025186318904161453 */
-                                return 0.7529414125851223; /* leaf 201: THEN force = 0.7529414125851223 */
-                            }
-                        }
-                    } else { /* node 194: x > 0.2919594496488571 OR x is NaN */
-                        if (!(pole_urgency > 0.2555479854345321)) { /* node 202: IF pole_urgency <= 0.25554797053337097 OR pole_urgency is NaN */
-                            if (x <= 0.3802465945482254) { /* node 203: IF x <= 0.3802465945482254 */
-                                return -1.1796201052727984; /* leaf 204: THEN force = -1.1796201052727984 */
-                            } else { /* node 203: x > 0.3802465945482254 OR x is NaN */
-                                return -1.5883156367474132; /* leaf 205: THEN force = -1.5883156367474132 */
-                            }
-                        } else { /* node 202: pole_urgency > 0.25554797053337097 */
-                            if (x <= 0.35805387794971466) { /* node 206: IF x <= 0.35805387794971466 */
-                                return -0.4418147951364517; /* leaf 207: THEN force = -0.4418147951364517 */
-                            } else { /* node 206: x > 0.35805387794971466 OR x is NaN */
-                                return -0.9922458888853297; /* leaf 208: THEN force = -0.9922458888853297 */
-                            }
-                        }
-                    }
-                } else { /* node 193: pole_urgency > 0.34562768042087555 */
-                    if (!(pole_urgency > 0.3996147364377975)) { /* node 209: IF pole_urgency <= 0.39961473643779755 OR pole_urgency is NaN */
-                        if (!(x > 0.3574482351541519)) { /* node 210: IF x <= 0.3574482351541519 OR x is NaN */
-                            if (!(theta > 0.007437199587002397)) { /* node 211: IF theta <= 0.007437199354171753 OR theta is NaN */
-                                return 0.04250965711589043; /* leaf 212: THEN force = 0.04250965711589043 */
-                            } else { /* node 211: theta > 0.007437199354171753 */
-                                return 0.7839363254606724; /* leaf 213: THEN force = 0.7839363254606724 */
-                            }
-                        } else { /* node 210: x > 0.3574482351541519 */
-                            if (x <= 0.4229195863008499) { /* node 214: IF x <= 0.4229195713996887 */
-                                return -0.3598425080999732; /* leaf 215: THEN force = -0.3598425080999732 */
-                            } else { /* node 214: x > 0.4229195713996887 OR x is NaN */
-                                return -0.751213788986206; /* leaf 216: THEN force = -0.751213788986206 */
-                            }
-                        }
-                    } else { /* node 209: pole_urgency > 0.39961473643779755 */
-                        if (!(x > 0.39496861398220057)) { /* node 217: IF x <= 0.3949686139822006 OR x is NaN */
-                            if (pole_urgency <= 0.4356361478567123) { /* node 218: IF pole_urgency <= 0.43563613295555115 */
-                                return 1.0604598186910152; /* leaf 219: THEN force = 1.0604598186910152 */
-                            } else { /* node 218: pole_urgency > 0.43563613295555115 OR pole_urgency is NaN */
-                                return 2.073673927783966; /* leaf 220: THEN force = 2.073673927783966 */
-                            }
-                        } else { /* node 217: x > 0.3949686139822006 */
-                            if (pole_urgency <= 0.41595964133739466) { /* node 221: IF pole_urgency <= 0.4159596264362335 */
-                                return -0.4025348424911499; /* leaf 222: THEN force = -0.4025348424911499 */
-                            } else { /* node 221: pole_urgency > 0.4159596264362335 OR pole_urgency is NaN */
-                                return 0.13848332714821612; /* leaf 223: THEN force = 0.13848332714821612 */
-                            }
-                        }
-                    }
-                }
-            } else { /* node 192: x > 0.482160821557045 */
-                if (!(pole_urgency > 0.27962644398212433)) { /* node 224: IF pole_urgency <= 0.27962642908096313 OR pole_urgency is NaN */
-                    if (x <= 0.6414317190647125) { /* node 225: IF x <= 0.6414316892623901 */
-                        if (!(pole_urgency > 0.20237114280462262)) { /* node 226: IF pole_urgency <= 0.20237113535404205 OR pole_urgency is NaN */
-                            if (x <= 0.5637502372264861) { /* node 227: IF x <= 0.5637502074241638 */
-                                return -2.017051621487266; /* leaf 228: THEN force = -2.017051621487266 */
-                            } else { /* node 227: x > 0.5637502074241638 OR x is NaN */
-                                return -2.351603721463403; /* leaf 229: THEN force = -2.351603721463403 */
-                            }
-                        } else { /* node 226: pole_urgency > 0.20237113535404205 */
-                            if (!(x > 0.5861866176128386)) { /* node 230: IF x <= 0.5861865878105164 OR x is NaN */
-                                return -1.5845675410293951; /* leaf 231: THEN force = -1.5845675410293951 */
-                            } else { /* node 230: x > 0.5861865878105164 */
-                                return -1.9686685502529144; /* leaf 232: THEN force = -1.9686685502529144 */
-                            }
-                        }
-                    } else { /* node 225: x > 0.6414316892623901 OR x is NaN */
-                        if (!(pole_urgency > 0.2579924613237381)) { /* node 233: IF pole_urgency <= 0.2579924613237381 OR pole_urgency is NaN */
-                            if (x <= 0.7660896480083464) { /* node 234: IF x <= 0.7660896480083466 */
-                                return -2.559482593536377; /* leaf 235: THEN force = -2.559482593536377 */
-                            } else { /* node 234: x > 0.7660896480083466 OR x is NaN */
-                                return -2.8993435915778667; /* leaf 236: THEN force = -2.8993435915778667 */
-                            }
-                        } else { /* node 233: pole_urgency > 0.2579924613237381 */
-                            if (x_dot <= -0.538042575120926) { /* node 237: IF x_dot <= -0.5380425751209259 */
-                                return -2.71781317392985; /* leaf 238: THEN force = -2.71781317392985 */
-                            } else { /* node 237: x_dot > -0.5380425751209259 OR x_dot is NaN */
-                                return -2.1036388252092446; /* leaf 239: THEN force = -2.1036388252092446 */
-                            }
-                        }
-                    }
-                } else { /* node 224: pole_urgency > 0.27962642908096313 */
-                    if (!(theta > 0.03451398573815822)) { /* node 240: IF theta <= 0.03451398387551308 OR theta is NaN */
-                        if (!(x > 0.7997555434703826)) { /* node 241: IF x <= 0.7997555434703827 OR x is NaN */
-                            if (!(pole_urgency > 0.38887329399585724)) { /* node 242: IF pole_urgency <= 0.38887327909469604 OR pole_urgency is NaN */
-                                return -1.3818231407673127; /* leaf 243: THEN force = -1.3818231407673127 */
-                            } else { /* node 242: pole_urgency > 0.38887327909469604 */
-                                return -0.6963725745677948; /* leaf 244: THEN force = -0.6963725745677948 */
-                            }
-                        } else { /* node 241: x > 0.7997555434703827 */
-                            if (!(pole_urgency > 0.43763826787471766)) { /* node 245: IF pole_urgency <= 0.4376382529735565 OR pole_urgency is NaN */
-                                return -2.4931443333625793; /* leaf 246: THEN force = -2.4931443333625793 */
-                            } else { /* node 245: pole_urgency > 0.4376382529735565 */
-                                return -0.9820895195007324; /* leaf 247: THEN force = -0.9820895195007324 */
-                            }
-                        }
-                    } else { /* node 240: theta > 0.03451398387551308 */
-                        if (!(pole_urgency > 0.34999091923236847)) { /* node 248: IF pole_urgency <= 0.34999091923236847 OR pole_urgency is NaN */
-                            if (x <= 0.762772649526596) { /* node 249: IF x <= 0.7627726197242737 */
-                                return -0.9009053707122803; /* leaf 250: THEN force = -0.9009053707122803 */
-                            } else { /* node 249: x > 0.7627726197242737 OR x is NaN */
-                                return -0.4519118294119835; /* leaf 251: THEN force = -0.4519118294119835 */
-                            }
-                        } else { /* node 248: pole_urgency > 0.34999091923236847 */
-                            if (!(x > 1.001596987247467)) { /* node 252: IF x <= 1.0015969276428223 OR x is NaN */
-                                return 0.43289451003074647; /* leaf 253: THEN force = 0.43289451003074647 */
-                            } else { /* node 252: x > 1.0015969276428223 */
-                                return 0.5533897678057352; /* leaf 254: THEN force = 0.5533897678057352 */
-                            }
-                        }
-                    }
-                }
+          } else { /* node 35: x > -0.3607339411973953 OR x is NaN */
+            if (!(x > 0.0024703392991796136)) { /* node 43: IF x <= 0.0024703392991796136 OR x is NaN */
+              if (x <= -0.060559092089533806) { /* node 44: IF x <= -0.060559093952178955 */
+                return -1.0617824506139457; /* leaf 45: THEN force = -1.0617824506139457 */
+              } else { /* node 44: x > -0.060559093952178955 OR x is NaN */
+                return -0.6554586216638382; /* leaf 46: THEN force = -0.6554586216638382 */
+              }
+            } else { /* node 43: x > 0.0024703392991796136 */
+              if (!(x > 0.18493393808603287)) { /* node 47: IF x <= 0.18493393808603287 OR x is NaN */
+                return 0.11630280562019421; /* leaf 48: THEN force = 0.11630280562019421 */
+              } else { /* node 47: x > 0.18493393808603287 */
+                return -1.460787459023017; /* leaf 49: THEN force = -1.460787459023017 */
+              }
             }
+          }
+        } else { /* node 34: theta > 0.010854750405997038 */
+          if (pole_urgency <= -0.07177314534783365) { /* node 50: IF pole_urgency <= -0.07177314534783363 */
+            if (!(x > -0.023613429628312588)) { /* node 51: IF x <= -0.023613430559635162 OR x is NaN */
+              if (x <= -0.39850218594074255) { /* node 52: IF x <= -0.3985022008419037 */
+                return 0.563527788670099; /* leaf 53: THEN force = 0.563527788670099 */
+              } else { /* node 52: x > -0.3985022008419037 OR x is NaN */
+                return -0.5281799477960883; /* leaf 54: THEN force = -0.5281799477960883 */
+              }
+            } else { /* node 51: x > -0.023613430559635162 */
+              if (pole_urgency <= -0.15941674262285235) { /* node 55: IF pole_urgency <= -0.15941675007343292 */
+                return -0.31394568458710786; /* leaf 56: THEN force = -0.31394568458710786 */
+              } else { /* node 55: pole_urgency > -0.15941675007343292 OR pole_urgency is NaN */
+                return 0.47435585409554776; /* leaf 57: THEN force = 0.47435585409554776 */
+              }
+            }
+          } else { /* node 50: pole_urgency > -0.07177314534783363 OR pole_urgency is NaN */
+            if (x_dot <= 0.0699629969894886) { /* node 58: IF x_dot <= 0.0699629932641983 */
+              if (x <= -0.22519800812006) { /* node 59: IF x <= -0.22519801557064056 */
+                return 1.4656046572152848; /* leaf 60: THEN force = 1.4656046572152848 */
+              } else { /* node 59: x > -0.22519801557064056 OR x is NaN */
+                return -0.2837914079476503; /* leaf 61: THEN force = -0.2837914079476503 */
+              }
+            } else { /* node 58: x_dot > 0.0699629932641983 OR x_dot is NaN */
+              if (!(pole_urgency > -0.029052588157355785)) { /* node 62: IF pole_urgency <= -0.029052588157355785 OR pole_urgency is NaN */
+                return 0.3796246088799331; /* leaf 63: THEN force = 0.3796246088799331 */
+              } else { /* node 62: pole_urgency > -0.029052588157355785 */
+                return 1.5769641495015307; /* leaf 64: THEN force = 1.5769641495015307 */
+              }
+            }
+          }
         }
+      }
+    } else { /* node 1: pole_urgency > 0.00743443937972188 */
+      if (!(pole_urgency > 0.17464735358953473)) { /* node 65: IF pole_urgency <= 0.17464734613895416 OR pole_urgency is NaN */
+        if (theta <= -0.009598494973033667) { /* node 66: IF theta <= -0.009598494973033667 */
+          if (theta <= -0.03638976626098156) { /* node 67: IF theta <= -0.03638976626098156 */
+            if (x <= -0.4040477424860001) { /* node 68: IF x <= -0.40404775738716125 */
+              if (!(x > -0.5095480978488923)) { /* node 69: IF x <= -0.509548082947731 OR x is NaN */
+                return 2.0454330891370773; /* leaf 70: THEN force = 2.0454330891370773 */
+              } else { /* node 69: x > -0.509548082947731 */
+                return 0.6372090322630746; /* leaf 71: THEN force = 0.6372090322630746 */
+              }
+            } else { /* node 68: x > -0.40404775738716125 OR x is NaN */
+              if (theta <= -0.05127155967056752) { /* node 72: IF theta <= -0.05127156153321266 */
+                return -1.197812430784562; /* leaf 73: THEN force = -1.197812430784562 */
+              } else { /* node 72: theta > -0.05127156153321266 OR theta is NaN */
+                return -0.7139084134366627; /* leaf 74: THEN force = -0.7139084134366627 */
+              }
+            }
+          } else { /* node 67: theta > -0.03638976626098156 OR theta is NaN */
+            if (x <= -0.385024979710579) { /* node 75: IF x <= -0.3850249946117401 */
+              if (!(x > -0.5099561512470246)) { /* node 76: IF x <= -0.5099561810493469 OR x is NaN */
+                return 2.3325821359952292; /* leaf 77: THEN force = 2.3325821359952292 */
+              } else { /* node 76: x > -0.5099561810493469 */
+                return 1.4744180596393088; /* leaf 78: THEN force = 1.4744180596393088 */
+              }
+            } else { /* node 75: x > -0.3850249946117401 OR x is NaN */
+              if (x <= -0.05824843235313893) { /* node 79: IF x <= -0.05824843421578407 */
+                return -0.4341674368127387; /* leaf 80: THEN force = -0.4341674368127387 */
+              } else { /* node 79: x > -0.05824843421578407 OR x is NaN */
+                return 0.21676867593761745; /* leaf 81: THEN force = 0.21676867593761745 */
+              }
+            }
+          }
+        } else { /* node 66: theta > -0.009598494973033667 OR theta is NaN */
+          if (!(theta > 0.03204326890408992)) { /* node 82: IF theta <= 0.03204326890408993 OR theta is NaN */
+            if (x <= -0.33475334942340856) { /* node 83: IF x <= -0.3347533494234085 */
+              if (!(x > -0.43191219866275793)) { /* node 84: IF x <= -0.43191221356391907 OR x is NaN */
+                return 2.515944601768671; /* leaf 85: THEN force = 2.515944601768671 */
+              } else { /* node 84: x > -0.43191221356391907 */
+                return 1.845871635948319; /* leaf 86: THEN force = 1.845871635948319 */
+              }
+            } else { /* node 83: x > -0.3347533494234085 OR x is NaN */
+              if (pole_urgency <= 0.06311175599694252) { /* node 87: IF pole_urgency <= 0.06311175227165222 */
+                return 0.43582080115077393; /* leaf 88: THEN force = 0.43582080115077393 */
+              } else { /* node 87: pole_urgency > 0.06311175227165222 OR pole_urgency is NaN */
+                return 0.9479929074693891; /* leaf 89: THEN force = 0.9479929074693891 */
+              }
+            }
+          } else { /* node 82: theta > 0.03204326890408993 */
+            if (!(theta > 0.04437419585883617)) { /* node 90: IF theta <= 0.044374195858836174 OR theta is NaN */
+              if (x <= -0.185684509575367) { /* node 91: IF x <= -0.18568451702594757 */
+                return 2.137109919505961; /* leaf 92: THEN force = 2.137109919505961 */
+              } else { /* node 91: x > -0.18568451702594757 OR x is NaN */
+                return 1.4333886067004915; /* leaf 93: THEN force = 1.4333886067004915 */
+              }
+            } else { /* node 90: theta > 0.044374195858836174 */
+              if (!(theta > 0.05490628443658351)) { /* node 94: IF theta <= 0.05490628257393837 OR theta is NaN */
+                return 2.068142246739611; /* leaf 95: THEN force = 2.068142246739611 */
+              } else { /* node 94: theta > 0.05490628257393837 */
+                return 2.5549920678616846; /* leaf 96: THEN force = 2.5549920678616846 */
+              }
+            }
+          }
+        }
+      } else { /* node 65: pole_urgency > 0.17464734613895416 */
+        if (theta <= -0.022200045175850395) { /* node 97: IF theta <= -0.022200046107172966 */
+          if (theta <= -0.04407368041574956) { /* node 98: IF theta <= -0.0440736822783947 */
+            if (!(pole_urgency > 0.3763331621885299)) { /* node 99: IF pole_urgency <= 0.37633316218852997 OR pole_urgency is NaN */
+              if (theta <= -0.05456742830574513) { /* node 100: IF theta <= -0.054567428305745125 */
+                return -0.4714336808966963; /* leaf 101: THEN force = -0.4714336808966963 */
+              } else { /* node 100: theta > -0.054567428305745125 OR theta is NaN */
+                return 0.10657710805354477; /* leaf 102: THEN force = 0.10657710805354477 */
+              }
+            } else { /* node 99: pole_urgency > 0.37633316218852997 */
+              if (!(x > 0.014373673591762781)) { /* node 103: IF x <= 0.014373673126101494 OR x is NaN */
+                return 1.7108567394316196; /* leaf 104: THEN force = 1.7108567394316196 */
+              } else { /* node 103: x > 0.014373673126101494 */
+                return -0.06969660520553589; /* leaf 105: THEN force = -0.06969660520553589 */
+              }
+            }
+          } else { /* node 98: theta > -0.0440736822783947 OR theta is NaN */
+            if (!(pole_urgency > 0.37645967304706573)) { /* node 106: IF pole_urgency <= 0.37645967304706573 OR pole_urgency is NaN */
+              if (x <= -0.38847865164279943) { /* node 107: IF x <= -0.3884786516427994 */
+                return 1.9223918036410683; /* leaf 108: THEN force = 1.9223918036410683 */
+              } else { /* node 107: x > -0.3884786516427994 OR x is NaN */
+                return 0.7209982700890797; /* leaf 109: THEN force = 0.7209982700890797 */
+              }
+            } else { /* node 106: pole_urgency > 0.37645967304706573 */
+              if (!(theta_dot > 2.251242756843567)) { /* node 110: IF theta_dot <= 2.251242756843567 OR theta_dot is NaN */
+                return 1.617335897116434; /* leaf 111: THEN force = 1.617335897116434 */
+              } else { /* node 110: theta_dot > 2.251242756843567 */
+                return 2.405005239305042; /* leaf 112: THEN force = 2.405005239305042 */
+              }
+            }
+          }
+        } else { /* node 97: theta > -0.022200046107172966 OR theta is NaN */
+          if (theta <= -0.0031910751713439822) { /* node 113: IF theta <= -0.003191075287759304 */
+            if (!(pole_urgency > 0.3855621069669723)) { /* node 114: IF pole_urgency <= 0.38556209206581116 OR pole_urgency is NaN */
+              if (x <= -0.05720406211912633) { /* node 115: IF x <= -0.05720406398177147 */
+                return 1.0770756895617637; /* leaf 116: THEN force = 1.0770756895617637 */
+              } else { /* node 115: x > -0.05720406398177147 OR x is NaN */
+                return 1.4784406499411542; /* leaf 117: THEN force = 1.4784406499411542 */
+              }
+            } else { /* node 114: pole_urgency > 0.38556209206581116 */
+              if (!(pole_urgency > 0.42798544466495514)) { /* node 118: IF pole_urgency <= 0.42798542976379395 OR pole_urgency is NaN */
+                return 1.9889895442174748; /* leaf 119: THEN force = 1.9889895442174748 */
+              } else { /* node 118: pole_urgency > 0.42798542976379395 */
+                return 2.635250629163256; /* leaf 120: THEN force = 2.635250629163256 */
+              }
+            }
+          } else { /* node 113: theta > -0.003191075287759304 OR theta is NaN */
+            if (pole_urgency <= 0.21891614049673078) { /* node 121: IF pole_urgency <= 0.2189161404967308 */
+              if (x_dot <= -0.46571590006351476) { /* node 122: IF x_dot <= -0.4657159149646759 */
+                return 0.8037249719373505; /* leaf 123: THEN force = 0.8037249719373505 */
+              } else { /* node 122: x_dot > -0.4657159149646759 OR x_dot is NaN */
+                return 1.7400059236903784; /* leaf 124: THEN force = 1.7400059236903784 */
+              }
+            } else { /* node 121: pole_urgency > 0.2189161404967308 OR pole_urgency is NaN */
+              if (x <= -0.08010948821902275) { /* node 125: IF x <= -0.08010948821902275 */
+                return 1.7337100202962756; /* leaf 126: THEN force = 1.7337100202962756 */
+              } else { /* node 125: x > -0.08010948821902275 OR x is NaN */
+                return 2.1242251614365637; /* leaf 127: THEN force = 2.1242251614365637 */
+              }
+            }
+          }
+        }
+      }
     }
+  } else { /* node 0: x > 0.23508254438638687 */
+    if (!(pole_urgency > 0.1423899605870247)) { /* node 128: IF pole_urgency <= 0.1423899531364441 OR pole_urgency is NaN */
+      if (x <= 0.3273214548826217) { /* node 129: IF x <= 0.32732143998146057 */
+        if (!(pole_urgency > -0.027571595273911953)) { /* node 130: IF pole_urgency <= -0.027571596205234528 OR pole_urgency is NaN */
+          if (!(theta > 0.014993550721555948)) { /* node 131: IF theta <= 0.014993550255894661 OR theta is NaN */
+            if (theta <= -0.015354477334767582) { /* node 132: IF theta <= -0.015354477800428867 */
+              if (theta <= -0.029774471186101437) { /* node 133: IF theta <= -0.029774471186101437 */
+                return -2.878373664968154; /* leaf 134: THEN force = -2.878373664968154 */
+              } else { /* node 133: theta > -0.029774471186101437 OR theta is NaN */
+                return -2.735879901875841; /* leaf 135: THEN force = -2.735879901875841 */
+              }
+            } else { /* node 132: theta > -0.015354477800428867 OR theta is NaN */
+              if (x <= 0.28233905136585236) { /* node 136: IF x <= 0.28233905136585236 */
+                return -2.1902444427077836; /* leaf 137: THEN force = -2.1902444427077836 */
+              } else { /* node 136: x > 0.28233905136585236 OR x is NaN */
+                return -2.6666271248950233; /* leaf 138: THEN force = -2.6666271248950233 */
+              }
+            }
+          } else { /* node 131: theta > 0.014993550255894661 */
+            if (!(theta > 0.038851266726851456)) { /* node 139: IF theta <= 0.03885126672685146 OR theta is NaN */
+              if (pole_urgency <= -0.2068731859326363) { /* node 140: IF pole_urgency <= -0.20687319338321686 */
+                return -2.7548723419507346; /* leaf 141: THEN force = -2.7548723419507346 */
+              } else { /* node 140: pole_urgency > -0.20687319338321686 OR pole_urgency is NaN */
+                return -1.7794507328481948; /* leaf 142: THEN force = -1.7794507328481948 */
+              }
+            } else { /* node 139: theta > 0.03885126672685146 */
+              if (!(x > 0.29259319603443146)) { /* node 143: IF x <= 0.29259319603443146 OR x is NaN */
+                return 0.11121193766593933; /* leaf 144: THEN force = 0.11121193766593933 */
+              } else { /* node 143: x > 0.29259319603443146 */
+                return -2.0288355350494385; /* leaf 145: THEN force = -2.0288355350494385 */
+              }
+            }
+          }
+        } else { /* node 130: pole_urgency > -0.027571596205234528 */
+          if (!(theta > 0.03117179777473211)) { /* node 146: IF theta <= 0.031171797774732113 OR theta is NaN */
+            if (!(x > 0.2882196456193924)) { /* node 147: IF x <= 0.2882196456193924 OR x is NaN */
+              if (theta <= -0.01519908430054784) { /* node 148: IF theta <= -0.015199084300547838 */
+                return -2.084237184524536; /* leaf 149: THEN force = -2.084237184524536 */
+              } else { /* node 148: theta > -0.015199084300547838 OR theta is NaN */
+                return -1.2467605143444993; /* leaf 150: THEN force = -1.2467605143444993 */
+              }
+            } else { /* node 147: x > 0.2882196456193924 */
+              if (!(pole_urgency > 0.09375982359051704)) { /* node 151: IF pole_urgency <= 0.09375981986522675 OR pole_urgency is NaN */
+                return -2.273633984084695; /* leaf 152: THEN force = -2.273633984084695 */
+              } else { /* node 151: pole_urgency > 0.09375981986522675 */
+                return -1.5131007024220058; /* leaf 153: THEN force = -1.5131007024220058 */
+              }
+            }
+          } else { /* node 146: theta > 0.031171797774732113 */
+            if (!(x > 0.29514347016811365)) { /* node 154: IF x <= 0.2951434701681137 OR x is NaN */
+              if (x <= 0.26371960341930384) { /* node 155: IF x <= 0.2637195885181427 */
+                return 0.5875037287672361; /* leaf 156: THEN force = 0.5875037287672361 */
+              } else { /* node 155: x > 0.2637195885181427 OR x is NaN */
+                return 0.10502898118769129; /* leaf 157: THEN force = 0.10502898118769129 */
+              }
+            } else { /* node 154: x > 0.2951434701681137 */
+              if (theta_dot <= -0.27578775584697723) { /* node 158: IF theta_dot <= -0.2757877707481384 */
+                return -2.5005173683166504; /* leaf 159: THEN force = -2.5005173683166504 */
+              } else { /* node 158: theta_dot > -0.2757877707481384 OR theta_dot is NaN */
+                return -0.9032444572076201; /* leaf 160: THEN force = -0.9032444572076201 */
+              }
+            }
+          }
+        }
+      } else { /* node 129: x > 0.32732143998146057 OR x is NaN */
+        if (!(pole_urgency > 0.0988478846848011)) { /* node 161: IF pole_urgency <= 0.0988478846848011 OR pole_urgency is NaN */
+          if (x <= 0.4057056754827499) { /* node 162: IF x <= 0.40570567548274994 */
+            if (!(theta > 0.030060223303735253)) { /* node 163: IF theta <= 0.030060223303735256 OR theta is NaN */
+              if (!(pole_urgency > -0.006327834213152529)) { /* node 164: IF pole_urgency <= -0.0063278344459831715 OR pole_urgency is NaN */
+                return -2.854408361623141; /* leaf 165: THEN force = -2.854408361623141 */
+              } else { /* node 164: pole_urgency > -0.0063278344459831715 */
+                return -2.5420774989280837; /* leaf 166: THEN force = -2.5420774989280837 */
+              }
+            } else { /* node 163: theta > 0.030060223303735256 */
+              if (x_dot <= -0.05214128829538823) { /* node 167: IF x_dot <= -0.05214128829538822 */
+                return -2.745706230401993; /* leaf 168: THEN force = -2.745706230401993 */
+              } else { /* node 167: x_dot > -0.05214128829538822 OR x_dot is NaN */
+                return -1.9165760739283129; /* leaf 169: THEN force = -1.9165760739283129 */
+              }
+            }
+          } else { /* node 162: x > 0.40570567548274994 OR x is NaN */
+            if (!(pole_urgency > -0.02192186657339335)) { /* node 170: IF pole_urgency <= -0.02192186750471592 OR pole_urgency is NaN */
+              if (x <= 0.4666633754968643) { /* node 171: IF x <= 0.4666633754968643 */
+                return -2.9672825242754675; /* leaf 172: THEN force = -2.9672825242754675 */
+              } else { /* node 171: x > 0.4666633754968643 OR x is NaN */
+                return -2.9967205939789165; /* leaf 173: THEN force = -2.9967205939789165 */
+              }
+            } else { /* node 170: pole_urgency > -0.02192186750471592 */
+              if (x <= 0.5454289615154265) { /* node 174: IF x <= 0.5454289615154266 */
+                return -2.814423314500802; /* leaf 175: THEN force = -2.814423314500802 */
+              } else { /* node 174: x > 0.5454289615154266 OR x is NaN */
+                return -2.9764036899280857; /* leaf 176: THEN force = -2.9764036899280857 */
+              }
+            }
+          }
+        } else { /* node 161: pole_urgency > 0.0988478846848011 */
+          if (x <= 0.4643149226903915) { /* node 177: IF x <= 0.46431490778923035 */
+            if (x <= 0.3667690604925155) { /* node 178: IF x <= 0.36676906049251556 */
+              if (!(theta > 0.035415658727288246)) { /* node 179: IF theta <= 0.035415658727288246 OR theta is NaN */
+                return -1.7964640990743097; /* leaf 180: THEN force = -1.7964640990743097 */
+              } else { /* node 179: theta > 0.035415658727288246 */
+                return -0.7236724913120269; /* leaf 181: THEN force = -0.7236724913120269 */
+              }
+            } else { /* node 178: x > 0.36676906049251556 OR x is NaN */
+              if (!(pole_urgency > 0.1262831017374992)) { /* node 182: IF pole_urgency <= 0.12628310173749924 OR pole_urgency is NaN */
+                return -2.279521513629604; /* leaf 183: THEN force = -2.279521513629604 */
+              } else { /* node 182: pole_urgency > 0.12628310173749924 */
+                return -1.9153477677277155; /* leaf 184: THEN force = -1.9153477677277155 */
+              }
+            }
+          } else { /* node 177: x > 0.46431490778923035 OR x is NaN */
+            if (x <= 0.5846330225467682) { /* node 185: IF x <= 0.5846329927444458 */
+              if (x_dot <= -0.3126773089170456) { /* node 186: IF x_dot <= -0.3126773238182068 */
+                return -2.7327916902654312; /* leaf 187: THEN force = -2.7327916902654312 */
+              } else { /* node 186: x_dot > -0.3126773238182068 OR x_dot is NaN */
+                return -2.49564348326789; /* leaf 188: THEN force = -2.49564348326789 */
+              }
+            } else { /* node 185: x > 0.5846329927444458 OR x is NaN */
+              if (x <= 0.705835610628128) { /* node 189: IF x <= 0.705835610628128 */
+                return -2.819843444824219; /* leaf 190: THEN force = -2.819843444824219 */
+              } else { /* node 189: x > 0.705835610628128 OR x is NaN */
+                return -2.9729089826345443; /* leaf 191: THEN force = -2.9729089826345443 */
+              }
+            }
+          }
+        }
+      }
+    } else { /* node 128: pole_urgency > 0.1423899531364441 */
+      if (!(x > 0.482160821557045)) { /* node 192: IF x <= 0.482160821557045 OR x is NaN */
+        if (!(pole_urgency > 0.34562768042087555)) { /* node 193: IF pole_urgency <= 0.34562768042087555 OR pole_urgency is NaN */
+          if (x <= 0.29195944964885706) { /* node 194: IF x <= 0.2919594496488571 */
+            if (!(theta > 0.001612771244253963)) { /* node 195: IF theta <= 0.0016127711860463023 OR theta is NaN */
+              if (!(pole_urgency > 0.30565725266933436)) { /* node 196: IF pole_urgency <= 0.3056572526693344 OR pole_urgency is NaN */
+                return -0.7357143075377853; /* leaf 197: THEN force = -0.7357143075377853 */
+              } else { /* node 196: pole_urgency > 0.3056572526693344 */
+                return 0.251987062394619; /* leaf 198: THEN force = 0.251987062394619 */
+              }
+            } else { /* node 195: theta > 0.0016127711860463023 */
+              if (!(theta > 0.025186319835484028)) { /* node 199: IF theta <= 0.025186318904161453 OR theta is NaN */
+                return -0.1476658262086637; /* leaf 200: THEN force = -0.1476658262086637 */
+              } else { /* node 199: theta > 0.025186318904161453 */
+                return 0.7529414125851223; /* leaf 201: THEN force = 0.7529414125851223 */
+              }
+            }
+          } else { /* node 194: x > 0.2919594496488571 OR x is NaN */
+            if (!(pole_urgency > 0.2555479854345321)) { /* node 202: IF pole_urgency <= 0.25554797053337097 OR pole_urgency is NaN */
+              if (x <= 0.3802465945482254) { /* node 203: IF x <= 0.3802465945482254 */
+                return -1.1796201052727984; /* leaf 204: THEN force = -1.1796201052727984 */
+              } else { /* node 203: x > 0.3802465945482254 OR x is NaN */
+                return -1.5883156367474132; /* leaf 205: THEN force = -1.5883156367474132 */
+              }
+            } else { /* node 202: pole_urgency > 0.25554797053337097 */
+              if (x <= 0.35805387794971466) { /* node 206: IF x <= 0.35805387794971466 */
+                return -0.4418147951364517; /* leaf 207: THEN force = -0.4418147951364517 */
+              } else { /* node 206: x > 0.35805387794971466 OR x is NaN */
+                return -0.9922458888853297; /* leaf 208: THEN force = -0.9922458888853297 */
+              }
+            }
+          }
+        } else { /* node 193: pole_urgency > 0.34562768042087555 */
+          if (!(pole_urgency > 0.3996147364377975)) { /* node 209: IF pole_urgency <= 0.39961473643779755 OR pole_urgency is NaN */
+            if (!(x > 0.3574482351541519)) { /* node 210: IF x <= 0.3574482351541519 OR x is NaN */
+              if (!(theta > 0.007437199587002397)) { /* node 211: IF theta <= 0.007437199354171753 OR theta is NaN */
+                return 0.04250965711589043; /* leaf 212: THEN force = 0.04250965711589043 */
+              } else { /* node 211: theta > 0.007437199354171753 */
+                return 0.7839363254606724; /* leaf 213: THEN force = 0.7839363254606724 */
+              }
+            } else { /* node 210: x > 0.3574482351541519 */
+              if (x <= 0.4229195863008499) { /* node 214: IF x <= 0.4229195713996887 */
+                return -0.3598425080999732; /* leaf 215: THEN force = -0.3598425080999732 */
+              } else { /* node 214: x > 0.4229195713996887 OR x is NaN */
+                return -0.751213788986206; /* leaf 216: THEN force = -0.751213788986206 */
+              }
+            }
+          } else { /* node 209: pole_urgency > 0.39961473643779755 */
+            if (!(x > 0.39496861398220057)) { /* node 217: IF x <= 0.3949686139822006 OR x is NaN */
+              if (pole_urgency <= 0.4356361478567123) { /* node 218: IF pole_urgency <= 0.43563613295555115 */
+                return 1.0604598186910152; /* leaf 219: THEN force = 1.0604598186910152 */
+              } else { /* node 218: pole_urgency > 0.43563613295555115 OR pole_urgency is NaN */
+                return 2.073673927783966; /* leaf 220: THEN force = 2.073673927783966 */
+              }
+            } else { /* node 217: x > 0.3949686139822006 */
+              if (pole_urgency <= 0.41595964133739466) { /* node 221: IF pole_urgency <= 0.4159596264362335 */
+                return -0.4025348424911499; /* leaf 222: THEN force = -0.4025348424911499 */
+              } else { /* node 221: pole_urgency > 0.4159596264362335 OR pole_urgency is NaN */
+                return 0.13848332714821612; /* leaf 223: THEN force = 0.13848332714821612 */
+              }
+            }
+          }
+        }
+      } else { /* node 192: x > 0.482160821557045 */
+        if (!(pole_urgency > 0.27962644398212433)) { /* node 224: IF pole_urgency <= 0.27962642908096313 OR pole_urgency is NaN */
+          if (x <= 0.6414317190647125) { /* node 225: IF x <= 0.6414316892623901 */
+            if (!(pole_urgency > 0.20237114280462262)) { /* node 226: IF pole_urgency <= 0.20237113535404205 OR pole_urgency is NaN */
+              if (x <= 0.5637502372264861) { /* node 227: IF x <= 0.5637502074241638 */
+                return -2.017051621487266; /* leaf 228: THEN force = -2.017051621487266 */
+              } else { /* node 227: x > 0.5637502074241638 OR x is NaN */
+                return -2.351603721463403; /* leaf 229: THEN force = -2.351603721463403 */
+              }
+            } else { /* node 226: pole_urgency > 0.20237113535404205 */
+              if (!(x > 0.5861866176128386)) { /* node 230: IF x <= 0.5861865878105164 OR x is NaN */
+                return -1.5845675410293951; /* leaf 231: THEN force = -1.5845675410293951 */
+              } else { /* node 230: x > 0.5861865878105164 */
+                return -1.9686685502529144; /* leaf 232: THEN force = -1.9686685502529144 */
+              }
+            }
+          } else { /* node 225: x > 0.6414316892623901 OR x is NaN */
+            if (!(pole_urgency > 0.2579924613237381)) { /* node 233: IF pole_urgency <= 0.2579924613237381 OR pole_urgency is NaN */
+              if (x <= 0.7660896480083464) { /* node 234: IF x <= 0.7660896480083466 */
+                return -2.559482593536377; /* leaf 235: THEN force = -2.559482593536377 */
+              } else { /* node 234: x > 0.7660896480083466 OR x is NaN */
+                return -2.8993435915778667; /* leaf 236: THEN force = -2.8993435915778667 */
+              }
+            } else { /* node 233: pole_urgency > 0.2579924613237381 */
+              if (x_dot <= -0.538042575120926) { /* node 237: IF x_dot <= -0.5380425751209259 */
+                return -2.71781317392985; /* leaf 238: THEN force = -2.71781317392985 */
+              } else { /* node 237: x_dot > -0.5380425751209259 OR x_dot is NaN */
+                return -2.1036388252092446; /* leaf 239: THEN force = -2.1036388252092446 */
+              }
+            }
+          }
+        } else { /* node 224: pole_urgency > 0.27962642908096313 */
+          if (!(theta > 0.03451398573815822)) { /* node 240: IF theta <= 0.03451398387551308 OR theta is NaN */
+            if (!(x > 0.7997555434703826)) { /* node 241: IF x <= 0.7997555434703827 OR x is NaN */
+              if (!(pole_urgency > 0.38887329399585724)) { /* node 242: IF pole_urgency <= 0.38887327909469604 OR pole_urgency is NaN */
+                return -1.3818231407673127; /* leaf 243: THEN force = -1.3818231407673127 */
+              } else { /* node 242: pole_urgency > 0.38887327909469604 */
+                return -0.6963725745677948; /* leaf 244: THEN force = -0.6963725745677948 */
+              }
+            } else { /* node 241: x > 0.7997555434703827 */
+              if (!(pole_urgency > 0.43763826787471766)) { /* node 245: IF pole_urgency <= 0.4376382529735565 OR pole_urgency is NaN */
+                return -2.4931443333625793; /* leaf 246: THEN force = -2.4931443333625793 */
+              } else { /* node 245: pole_urgency > 0.4376382529735565 */
+                return -0.9820895195007324; /* leaf 247: THEN force = -0.9820895195007324 */
+              }
+            }
+          } else { /* node 240: theta > 0.03451398387551308 */
+            if (!(pole_urgency > 0.34999091923236847)) { /* node 248: IF pole_urgency <= 0.34999091923236847 OR pole_urgency is NaN */
+              if (x <= 0.762772649526596) { /* node 249: IF x <= 0.7627726197242737 */
+                return -0.9009053707122803; /* leaf 250: THEN force = -0.9009053707122803 */
+              } else { /* node 249: x > 0.7627726197242737 OR x is NaN */
+                return -0.4519118294119835; /* leaf 251: THEN force = -0.4519118294119835 */
+              }
+            } else { /* node 248: pole_urgency > 0.34999091923236847 */
+              if (!(x > 1.001596987247467)) { /* node 252: IF x <= 1.0015969276428223 OR x is NaN */
+                return 0.43289451003074647; /* leaf 253: THEN force = 0.43289451003074647 */
+              } else { /* node 252: x > 1.0015969276428223 */
+                return 0.5533897678057352; /* leaf 254: THEN force = 0.5533897678057352 */
+              }
+            }
+          }
+        }
+      }
+    }
+  }
 }
 
 /* Every node as a rule, for the path function: feature index (-1 for a leaf), bound, NaN goes left, children. */
 struct treegen_controller_node {
-    int feature;
-    double bound;
-    int missing_left;
-    int left;
-    int right;
+  int feature;
+  double bound;
+  int missing_left;
+  int left;
+  int right;
 };
 
 static const struct treegen_controller_node treegen_controller_nodes[TREEGEN_CONTROLLER_N_NODES] = {
-    {0, 0.23508254438638687, 1, 1, 128}, /* node 0: IF x <= 0.23508254438638687 (NaN: left) */
-    {4, 0.007434439612552523, 1, 2, 65}, /* node 1: IF pole_urgency <= 0.00743443937972188 (NaN: left) */
-    {1, -0.011639063712209463, 0, 3, 34}, /* node 2: IF theta <= -0.011639063712209463 (NaN: right) */
-    {1, -0.03315220586955547, 0, 4, 19}, /* node 3: IF theta <= -0.03315220586955547 (NaN: right) */
-    {0, -0.5734784901142121, 0, 5, 12}, /* node 4: IF x <= -0.573478490114212 (NaN: right) */
-    {2, 0.24007011204957962, 1, 6, 9}, /* node 5: IF x_dot <= 0.24007011204957962 (NaN: left) */
-    {4, -0.10357357189059258, 0, 7, 8}, /* node 6: IF pole_urgency <= -0.10357357561588287 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 7: THEN force = 0.9339825361967087 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 8: THEN force = 1.6718488136927288 */
-    {3, -0.9294143617153168, 0, 10, 11}, /* node 9: IF theta_dot <= -0.9294143617153168 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 10: THEN force = -0.7827835232019424 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 11: THEN force = 0.08307526012261708 */
-    {1, -0.05753149650990963, 0, 13, 16}, /* node 12: IF theta <= -0.05753149837255478 (NaN: right) */
-    {4, -0.031052193604409695, 1, 14, 15}, /* node 13: IF pole_urgency <= -0.031052193604409695 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 14: THEN force = -2.6611509641069313 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 15: THEN force = -2.1023300391435624 */
-    {0, -0.29817302525043493, 0, 17, 18}, /* node 16: IF x <= -0.2981730252504349 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 17: THEN force = -0.9733215209906516 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 18: THEN force = -2.0596998805890916 */
-    {0, -0.33735261857509613, 0, 20, 27}, /* node 19: IF x <= -0.3373526334762573 (NaN: right) */
-    {3, -0.4181608408689499, 1, 21, 24}, /* node 20: IF theta_dot <= -0.4181608408689499 (NaN: left) */
-    {2, 0.3465484827756881, 1, 22, 23}, /* node 21: IF x_dot <= 0.34654848277568817 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 22: THEN force = -0.08862375606344465 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 23: THEN force = -1.1549910329282285 */
-    {0, -0.5466606318950653, 0, 25, 26}, /* node 24: IF x <= -0.5466606616973877 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 25: THEN force = 2.0009193132663596 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 26: THEN force = 0.9023077664605808 */
-    {1, -0.02154126856476069, 0, 28, 31}, /* node 27: IF theta <= -0.02154126949608326 (NaN: right) */
-    {2, 0.24821246415376663, 1, 29, 30}, /* node 28: IF x_dot <= 0.24821245670318604 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 29: THEN force = -1.6908070135586195 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 30: THEN force = -1.3563205733827413 */
-    {0, 0.010735416319221256, 1, 32, 33}, /* node 31: IF x <= 0.010735416319221258 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 32: THEN force = -1.270149446844688 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 33: THEN force = -0.7157056400210576 */
-    {1, 0.010854750405997036, 1, 35, 50}, /* node 34: IF theta <= 0.010854750405997038 (NaN: left) */
-    {0, -0.3607339411973954, 0, 36, 43}, /* node 35: IF x <= -0.3607339411973953 (NaN: right) */
-    {4, -0.10211435332894327, 0, 37, 40}, /* node 36: IF pole_urgency <= -0.10211435705423355 (NaN: right) */
-    {2, 0.29786603152751917, 0, 38, 39}, /* node 37: IF x_dot <= 0.29786601662635803 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 38: THEN force = 0.417248789469401 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 39: THEN force = -0.6237251072272878 */
-    {4, -0.06152202375233174, 0, 41, 42}, /* node 40: IF pole_urgency <= -0.06152202561497688 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 41: THEN force = 1.2307572659650228 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 42: THEN force = 1.9553548662286055 */
-    {0, 0.0024703392991796136, 1, 44, 47}, /* node 43: IF x <= 0.0024703392991796136 (NaN: left) */
-    {0, -0.060559092089533806, 0, 45, 46}, /* node 44: IF x <= -0.060559093952178955 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 45: THEN force = -1.0617824506139457 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 46: THEN force = -0.6554586216638382 */
-    {0, 0.18493393808603287, 1, 48, 49}, /* node 47: IF x <= 0.18493393808603287 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 48: THEN force = 0.11630280562019421 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 49: THEN force = -1.460787459023017 */
-    {4, -0.07177314534783365, 0, 51, 58}, /* node 50: IF pole_urgency <= -0.07177314534783363 (NaN: right) */
-    {0, -0.023613429628312588, 1, 52, 55}, /* node 51: IF x <= -0.023613430559635162 (NaN: left) */
-    {0, -0.39850218594074255, 0, 53, 54}, /* node 52: IF x <= -0.3985022008419037 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 53: THEN force = 0.563527788670099 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 54: THEN force = -0.5281799477960883 */
-    {4, -0.15941674262285235, 0, 56, 57}, /* node 55: IF pole_urgency <= -0.15941675007343292 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 56: THEN force = -0.31394568458710786 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 57: THEN force = 0.47435585409554776 */
-    {2, 0.0699629969894886, 0, 59, 62}, /* node 58: IF x_dot <= 0.0699629932641983 (NaN: right) */
-    {0, -0.22519800812006, 0, 60, 61}, /* node 59: IF x <= -0.22519801557064056 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 60: THEN force = 1.4656046572152848 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 61: THEN force = -0.2837914079476503 */
-    {4, -0.029052588157355785, 1, 63, 64}, /* node 62: IF pole_urgency <= -0.029052588157355785 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 63: THEN force = 0.3796246088799331 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 64: THEN force = 1.5769641495015307 */
-    {4, 0.17464735358953473, 1, 66, 97}, /* node 65: IF pole_urgency <= 0.17464734613895416 (NaN: left) */
-    {1, -0.009598494973033667, 0, 67, 82}, /* node 66: IF theta <= -0.009598494973033667 (NaN: right) */
-    {1, -0.03638976626098156, 0, 68, 75}, /* node 67: IF theta <= -0.03638976626098156 (NaN: right) */
-    {0, -0.4040477424860001, 0, 69, 72}, /* node 68: IF x <= -0.40404775738716125 (NaN: right) */
-    {0, -0.5095480978488923, 1, 70, 71}, /* node 69: IF x <= -0.509548082947731 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 70: THEN force = 2.0454330891370773 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 71: THEN force = 0.6372090322630746 */
-    {1, -0.05127155967056752, 0, 73, 74}, /* node 72: IF theta <= -0.05127156153321266 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 73: THEN force = -1.197812430784562 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 74: THEN force = -0.7139084134366627 */
-    {0, -0.385024979710579, 0, 76, 79}, /* node 75: IF x <= -0.3850249946117401 (NaN: right) */
-    {0, -0.5099561512470246, 1, 77, 78}, /* node 76: IF x <= -0.5099561810493469 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 77: THEN force = 2.3325821359952292 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 78: THEN force = 1.4744180596393088 */
-    {0, -0.05824843235313893, 0, 80, 81}, /* node 79: IF x <= -0.05824843421578407 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 80: THEN force = -0.4341674368127387 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 81: THEN force = 0.21676867593761745 */
-    {1, 0.03204326890408992, 1, 83, 90}, /* node 82: IF theta <= 0.03204326890408993 (NaN: left) */
-    {0, -0.33475334942340856, 0, 84, 87}, /* node 83: IF x <= -0.3347533494234085 (NaN: right) */
-    {0, -0.43191219866275793, 1, 85, 86}, /* node 84: IF x <= -0.43191221356391907 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 85: THEN force = 2.515944601768671 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 86: THEN force = 1.845871635948319 */
-    {4, 0.06311175599694252, 0, 88, 89}, /* node 87: IF pole_urgency <= 0.06311175227165222 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 88: THEN force = 0.43582080115077393 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 89: THEN force = 0.9479929074693891 */
-    {1, 0.04437419585883617, 1, 91, 94}, /* node 90: IF theta <= 0.044374195858836174 (NaN: left) */
-    {0, -0.185684509575367, 0, 92, 93}, /* node 91: IF x <= -0.18568451702594757 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 92: THEN force = 2.137109919505961 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 93: THEN force = 1.4333886067004915 */
-    {1, 0.05490628443658351, 1, 95, 96}, /* node 94: IF theta <= 0.05490628257393837 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 95: THEN force = 2.068142246739611 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 96: THEN force = 2.5549920678616846 */
-    {1, -0.022200045175850395, 0, 98, 113}, /* node 97: IF theta <= -0.022200046107172966 (NaN: right) */
-    {1, -0.04407368041574956, 0, 99, 106}, /* node 98: IF theta <= -0.0440736822783947 (NaN: right) */
-    {4, 0.3763331621885299, 1, 100, 103}, /* node 99: IF pole_urgency <= 0.37633316218852997 (NaN: left) */
-    {1, -0.05456742830574513, 0, 101, 102}, /* node 100: IF theta <= -0.054567428305745125 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 101: THEN force = -0.4714336808966963 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 102: THEN force = 0.10657710805354477 */
-    {0, 0.014373673591762781, 1, 104, 105}, /* node 103: IF x <= 0.014373673126101494 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 104: THEN force = 1.7108567394316196 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 105: THEN force = -0.06969660520553589 */
-    {4, 0.37645967304706573, 1, 107, 110}, /* node 106: IF pole_urgency <= 0.37645967304706573 (NaN: left) */
-    {0, -0.38847865164279943, 0, 108, 109}, /* node 107: IF x <= -0.3884786516427994 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 108: THEN force = 1.9223918036410683 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 109: THEN force = 0.7209982700890797 */
-    {3, 2.251242756843567, 1, 111, 112}, /* node 110: IF theta_dot <= 2.251242756843567 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 111: THEN force = 1.617335897116434 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 112: THEN force = 2.405005239305042 */
-    {1, -0.0031910751713439822, 0, 114, 121}, /* node 113: IF theta <= -0.003191075287759304 (NaN: right) */
-    {4, 0.3855621069669723, 1, 115, 118}, /* node 114: IF pole_urgency <= 0.38556209206581116 (NaN: left) */
-    {0, -0.05720406211912633, 0, 116, 117}, /* node 115: IF x <= -0.05720406398177147 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 116: THEN force = 1.0770756895617637 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 117: THEN force = 1.4784406499411542 */
-    {4, 0.42798544466495514, 1, 119, 120}, /* node 118: IF pole_urgency <= 0.42798542976379395 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 119: THEN force = 1.9889895442174748 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 120: THEN force = 2.635250629163256 */
-    {4, 0.21891614049673078, 0, 122, 125}, /* node 121: IF pole_urgency <= 0.2189161404967308 (NaN: right) */
-    {2, -0.46571590006351476, 0, 123, 124}, /* node 122: IF x_dot <= -0.4657159149646759 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 123: THEN force = 0.8037249719373505 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 124: THEN force = 1.7400059236903784 */
-    {0, -0.08010948821902275, 0, 126, 127}, /* node 125: IF x <= -0.08010948821902275 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 126: THEN force = 1.7337100202962756 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 127: THEN force = 2.1242251614365637 */
-    {4, 0.1423899605870247, 1, 129, 192}, /* node 128: IF pole_urgency <= 0.1423899531364441 (NaN: left) */
-    {0, 0.3273214548826217, 0, 130, 161}, /* node 129: IF x <= 0.32732143998146057 (NaN: right) */
-    {4, -0.027571595273911953, 1, 131, 146}, /* node 130: IF pole_urgency <= -0.027571596205234528 (NaN: left) */
-    {1, 0.014993550721555948, 1, 132, 139}, /* node 131: IF theta <= 0.014993550255894661 (NaN: left) */
-    {1, -0.015354477334767582, 0, 133, 136}, /* node 132: IF theta <= -0.015354477800428867 (NaN: right) */
-    {1, -0.029774471186101437, 0, 134, 135}, /* node 133: IF theta <= -0.029774471186101437 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 134: THEN force = -2.878373664968154 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 135: THEN force = -2.735879901875841 */
-    {0, 0.28233905136585236, 0, 137, 138}, /* node 136: IF x <= 0.28233905136585236 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 137: THEN force = -2.1902444427077836 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 138: THEN force = -2.6666271248950233 */
-    {1, 0.038851266726851456, 1, 140, 143}, /* node 139: IF theta <= 0.03885126672685146 (NaN: left) */
-    {4, -0.2068731859326363, 0, 141, 142}, /* node 140: IF pole_urgency <= -0.20687319338321686 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 141: THEN force = -2.7548723419507346 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 142: THEN force = -1.7794507328481948 */
-    {0, 0.29259319603443146, 1, 144, 145}, /* node 143: IF x <= 0.29259319603443146 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 144: THEN force = 0.11121193766593933 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 145: THEN force = -2.0288355350494385 */
-    {1, 0.03117179777473211, 1, 147, 154}, /* node 146: IF theta <= 0.031171797774732113 (NaN: left) */
-    {0, 0.2882196456193924, 1, 148, 151}, /* node 147: IF x <= 0.2882196456193924 (NaN: left) */
-    {1, -0.01519908430054784, 0, 149, 150}, /* node 148: IF theta <= -0.015199084300547838 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 149: THEN force = -2.084237184524536 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 150: THEN force = -1.2467605143444993 */
-    {4, 0.09375982359051704, 1, 152, 153}, /* node 151: IF pole_urgency <= 0.09375981986522675 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 152: THEN force = -2.273633984084695 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 153: THEN force = -1.5131007024220058 */
-    {0, 0.29514347016811365, 1, 155, 158}, /* node 154: IF x <= 0.2951434701681137 (NaN: left) */
-    {0, 0.26371960341930384, 0, 156, 157}, /* node 155: IF x <= 0.2637195885181427 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 156: THEN force = 0.5875037287672361 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 157: THEN force = 0.10502898118769129 */
-    {3, -0.27578775584697723, 0, 159, 160}, /* node 158: IF theta_dot <= -0.2757877707481384 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 159: THEN force = -2.5005173683166504 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 160: THEN force = -0.9032444572076201 */
-    {4, 0.0988478846848011, 1, 162, 177}, /* node 161: IF pole_urgency <= 0.0988478846848011 (NaN: left) */
-    {0, 0.4057056754827499, 0, 163, 170}, /* node 162: IF x <= 0.40570567548274994 (NaN: right) */
-    {1, 0.030060223303735253, 1, 164, 167}, /* node 163: IF theta <= 0.030060223303735256 (NaN: left) */
-    {4, -0.006327834213152529, 1, 165, 166}, /* node 164: IF pole_urgency <= -0.0063278344459831715 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 165: THEN force = -2.854408361623141 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 166: THEN force = -2.5420774989280837 */
-    {2, -0.05214128829538823, 0, 168, 169}, /* node 167: IF x_dot <= -0.05214128829538822 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 168: THEN force = -2.745706230401993 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 169: THEN force = -1.9165760739283129 */
-    {4, -0.02192186657339335, 1, 171, 174}, /* node 170: IF pole_urgency <= -0.02192186750471592 (NaN: left) */
-    {0, 0.4666633754968643, 0, 172, 173}, /* node 171: IF x <= 0.4666633754968643 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 172: THEN force = -2.9672825242754675 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 173: THEN force = -2.9967205939789165 */
-    {0, 0.5454289615154265, 0, 175, 176}, /* node 174: IF x <= 0.5454289615154266 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 175: THEN force = -2.814423314500802 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 176: THEN force = -2.9764036899280857 */
-    {0, 0.4643149226903915, 0, 178, 185}, /* node 177: IF x <= 0.46431490778923035 (NaN: right) */
-    {0, 0.3667690604925155, 0, 179, 182}, /* node 178: IF x <= 0.36676906049251556 (NaN: right) */
-    {1, 0.035415658727288246, 1, 180, 181}, /* node 179: IF theta <= 0.035415658727288246 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 180: THEN force = -1.7964640990743097 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 181: THEN force = -0.7236724913120269 */
-    {4, 0.1262831017374992, 1, 183, 184}, /* node 182: IF pole_urgency <= 0.12628310173749924 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 183: THEN force = -2.279521513629604 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 184: THEN force = -1.9153477677277155 */
-    {0, 0.5846330225467682, 0, 186, 189}, /* node 185: IF x <= 0.5846329927444458 (NaN: right) */
-    {2, -0.3126773089170456, 0, 187, 188}, /* node 186: IF x_dot <= -0.3126773238182068 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 187: THEN force = -2.7327916902654312 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 188: THEN force = -2.49564348326789 */
-    {0, 0.705835610628128, 0, 190, 191}, /* node 189: IF x <= 0.705835610628128 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 190: THEN force = -2.819843444824219 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 191: THEN force = -2.9729089826345443 */
-    {0, 0.482160821557045, 1, 193, 224}, /* node 192: IF x <= 0.482160821557045 (NaN: left) */
-    {4, 0.34562768042087555, 1, 194, 209}, /* node 193: IF pole_urgency <= 0.34562768042087555 (NaN: left) */
-    {0, 0.29195944964885706, 0, 195, 202}, /* node 194: IF x <= 0.2919594496488571 (NaN: right) */
-    {1, 0.001612771244253963, 1, 196, 199}, /* node 195: IF theta <= 0.0016127711860463023 (NaN: left) */
-    {4, 0.30565725266933436, 1, 197, 198}, /* node 196: IF pole_urgency <= 0.3056572526693344 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 197: THEN force = -0.7357143075377853 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 198: THEN force = 0.251987062394619 */
-    {1, 0.025186319835484028, 1, 200, 201}, /* node 199: IF theta <= 0.025186318904161453 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 200: THEN force = -0.1476658262086637 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 201: THEN force = 0.7529414125851223 */
-    {4, 0.2555479854345321, 1, 203, 206}, /* node 202: IF pole_urgency <= 0.25554797053337097 (NaN: left) */
-    {0, 0.3802465945482254, 0, 204, 205}, /* node 203: IF x <= 0.3802465945482254 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 204: THEN force = -1.1796201052727984 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 205: THEN force = -1.5883156367474132 */
-    {0, 0.35805387794971466, 0, 207, 208}, /* node 206: IF x <= 0.35805387794971466 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 207: THEN force = -0.4418147951364517 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 208: THEN force = -0.9922458888853297 */
-    {4, 0.3996147364377975, 1, 210, 217}, /* node 209: IF pole_urgency <= 0.39961473643779755 (NaN: left) */
-    {0, 0.3574482351541519, 1, 211, 214}, /* node 210: IF x <= 0.3574482351541519 (NaN: left) */
-    {1, 0.007437199587002397, 1, 212, 213}, /* node 211: IF theta <= 0.007437199354171753 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 212: THEN force = 0.04250965711589043 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 213: THEN force = 0.7839363254606724 */
-    {0, 0.4229195863008499, 0, 215, 216}, /* node 214: IF x <= 0.4229195713996887 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 215: THEN force = -0.3598425080999732 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 216: THEN force = -0.751213788986206 */
-    {0, 0.39496861398220057, 1, 218, 221}, /* node 217: IF x <= 0.3949686139822006 (NaN: left) */
-    {4, 0.4356361478567123, 0, 219, 220}, /* node 218: IF pole_urgency <= 0.43563613295555115 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 219: THEN force = 1.0604598186910152 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 220: THEN force = 2.073673927783966 */
-    {4, 0.41595964133739466, 0, 222, 223}, /* node 221: IF pole_urgency <= 0.4159596264362335 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 222: THEN force = -0.4025348424911499 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 223: THEN force = 0.13848332714821612 */
-    {4, 0.27962644398212433, 1, 225, 240}, /* node 224: IF pole_urgency <= 0.27962642908096313 (NaN: left) */
-    {0, 0.6414317190647125, 0, 226, 233}, /* node 225: IF x <= 0.6414316892623901 (NaN: right) */
-    {4, 0.20237114280462262, 1, 227, 230}, /* node 226: IF pole_urgency <= 0.20237113535404205 (NaN: left) */
-    {0, 0.5637502372264861, 0, 228, 229}, /* node 227: IF x <= 0.5637502074241638 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 228: THEN force = -2.017051621487266 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 229: THEN force = -2.351603721463403 */
-    {0, 0.5861866176128386, 1, 231, 232}, /* node 230: IF x <= 0.5861865878105164 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 231: THEN force = -1.5845675410293951 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 232: THEN force = -1.9686685502529144 */
-    {4, 0.2579924613237381, 1, 234, 237}, /* node 233: IF pole_urgency <= 0.2579924613237381 (NaN: left) */
-    {0, 0.7660896480083464, 0, 235, 236}, /* node 234: IF x <= 0.7660896480083466 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 235: THEN force = -2.559482593536377 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 236: THEN force = -2.8993435915778667 */
-    {2, -0.538042575120926, 0, 238, 239}, /* node 237: IF x_dot <= -0.5380425751209259 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 238: THEN force = -2.71781317392985 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 239: THEN force = -2.1036388252092446 */
-    {1, 0.03451398573815822, 1, 241, 248}, /* node 240: IF theta <= 0.03451398387551308 (NaN: left) */
-    {0, 0.7997555434703826, 1, 242, 245}, /* node 241: IF x <= 0.7997555434703827 (NaN: left) */
-    {4, 0.38887329399585724, 1, 243, 244}, /* node 242: IF pole_urgency <= 0.38887327909469604 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 243: THEN force = -1.3818231407673127 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 244: THEN force = -0.6963725745677948 */
-    {4, 0.43763826787471766, 1, 246, 247}, /* node 245: IF pole_urgency <= 0.4376382529735565 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 246: THEN force = -2.4931443333625793 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 247: THEN force = -0.9820895195007324 */
-    {4, 0.34999091923236847, 1, 249, 252}, /* node 248: IF pole_urgency <= 0.34999091923236847 (NaN: left) */
-    {0, 0.762772649526596, 0, 250, 251}, /* node 249: IF x <= 0.7627726197242737 (NaN: right) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 250: THEN force = -0.9009053707122803 */
-    {-1, 0.0, 0, -1, -1}, /* leaf 251: THEN force = -0.4519118294119835 */
-    {0, 1.001596987247467, 1, 253, 254}, /* node 252: IF x <= 1.0015969276428223 (NaN: left) */
-    {-1, 0.0, 0, -1, -1}, /* leaf 253: THEN force = 0.43289451003074647 */
-    {-1, 0.0, 0, -1, -1} /* leaf 254: THEN force = 0.5533897678057352 */
+  {0, 0.23508254438638687, 1, 1, 128}, /* node 0: IF x <= 0.23508254438638687 (NaN: left) */
+  {4, 0.007434439612552523, 1, 2, 65}, /* node 1: IF pole_urgency <= 0.00743443937972188 (NaN: left) */
+  {1, -0.011639063712209463, 0, 3, 34}, /* node 2: IF theta <= -0.011639063712209463 (NaN: right) */
+  {1, -0.03315220586955547, 0, 4, 19}, /* node 3: IF theta <= -0.03315220586955547 (NaN: right) */
+  {0, -0.5734784901142121, 0, 5, 12}, /* node 4: IF x <= -0.573478490114212 (NaN: right) */
+  {2, 0.24007011204957962, 1, 6, 9}, /* node 5: IF x_dot <= 0.24007011204957962 (NaN: left) */
+  {4, -0.10357357189059258, 0, 7, 8}, /* node 6: IF pole_urgency <= -0.10357357561588287 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 7: THEN force = 0.9339825361967087 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 8: THEN force = 1.6718488136927288 */
+  {3, -0.9294143617153168, 0, 10, 11}, /* node 9: IF theta_dot <= -0.9294143617153168 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 10: THEN force = -0.7827835232019424 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 11: THEN force = 0.08307526012261708 */
+  {1, -0.05753149650990963, 0, 13, 16}, /* node 12: IF theta <= -0.05753149837255478 (NaN: right) */
+  {4, -0.031052193604409695, 1, 14, 15}, /* node 13: IF pole_urgency <= -0.031052193604409695 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 14: THEN force = -2.6611509641069313 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 15: THEN force = -2.1023300391435624 */
+  {0, -0.29817302525043493, 0, 17, 18}, /* node 16: IF x <= -0.2981730252504349 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 17: THEN force = -0.9733215209906516 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 18: THEN force = -2.0596998805890916 */
+  {0, -0.33735261857509613, 0, 20, 27}, /* node 19: IF x <= -0.3373526334762573 (NaN: right) */
+  {3, -0.4181608408689499, 1, 21, 24}, /* node 20: IF theta_dot <= -0.4181608408689499 (NaN: left) */
+  {2, 0.3465484827756881, 1, 22, 23}, /* node 21: IF x_dot <= 0.34654848277568817 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 22: THEN force = -0.08862375606344465 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 23: THEN force = -1.1549910329282285 */
+  {0, -0.5466606318950653, 0, 25, 26}, /* node 24: IF x <= -0.5466606616973877 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 25: THEN force = 2.0009193132663596 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 26: THEN force = 0.9023077664605808 */
+  {1, -0.02154126856476069, 0, 28, 31}, /* node 27: IF theta <= -0.02154126949608326 (NaN: right) */
+  {2, 0.24821246415376663, 1, 29, 30}, /* node 28: IF x_dot <= 0.24821245670318604 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 29: THEN force = -1.6908070135586195 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 30: THEN force = -1.3563205733827413 */
+  {0, 0.010735416319221256, 1, 32, 33}, /* node 31: IF x <= 0.010735416319221258 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 32: THEN force = -1.270149446844688 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 33: THEN force = -0.7157056400210576 */
+  {1, 0.010854750405997036, 1, 35, 50}, /* node 34: IF theta <= 0.010854750405997038 (NaN: left) */
+  {0, -0.3607339411973954, 0, 36, 43}, /* node 35: IF x <= -0.3607339411973953 (NaN: right) */
+  {4, -0.10211435332894327, 0, 37, 40}, /* node 36: IF pole_urgency <= -0.10211435705423355 (NaN: right) */
+  {2, 0.29786603152751917, 0, 38, 39}, /* node 37: IF x_dot <= 0.29786601662635803 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 38: THEN force = 0.417248789469401 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 39: THEN force = -0.6237251072272878 */
+  {4, -0.06152202375233174, 0, 41, 42}, /* node 40: IF pole_urgency <= -0.06152202561497688 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 41: THEN force = 1.2307572659650228 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 42: THEN force = 1.9553548662286055 */
+  {0, 0.0024703392991796136, 1, 44, 47}, /* node 43: IF x <= 0.0024703392991796136 (NaN: left) */
+  {0, -0.060559092089533806, 0, 45, 46}, /* node 44: IF x <= -0.060559093952178955 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 45: THEN force = -1.0617824506139457 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 46: THEN force = -0.6554586216638382 */
+  {0, 0.18493393808603287, 1, 48, 49}, /* node 47: IF x <= 0.18493393808603287 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 48: THEN force = 0.11630280562019421 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 49: THEN force = -1.460787459023017 */
+  {4, -0.07177314534783365, 0, 51, 58}, /* node 50: IF pole_urgency <= -0.07177314534783363 (NaN: right) */
+  {0, -0.023613429628312588, 1, 52, 55}, /* node 51: IF x <= -0.023613430559635162 (NaN: left) */
+  {0, -0.39850218594074255, 0, 53, 54}, /* node 52: IF x <= -0.3985022008419037 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 53: THEN force = 0.563527788670099 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 54: THEN force = -0.5281799477960883 */
+  {4, -0.15941674262285235, 0, 56, 57}, /* node 55: IF pole_urgency <= -0.15941675007343292 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 56: THEN force = -0.31394568458710786 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 57: THEN force = 0.47435585409554776 */
+  {2, 0.0699629969894886, 0, 59, 62}, /* node 58: IF x_dot <= 0.0699629932641983 (NaN: right) */
+  {0, -0.22519800812006, 0, 60, 61}, /* node 59: IF x <= -0.22519801557064056 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 60: THEN force = 1.4656046572152848 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 61: THEN force = -0.2837914079476503 */
+  {4, -0.029052588157355785, 1, 63, 64}, /* node 62: IF pole_urgency <= -0.029052588157355785 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 63: THEN force = 0.3796246088799331 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 64: THEN force = 1.5769641495015307 */
+  {4, 0.17464735358953473, 1, 66, 97}, /* node 65: IF pole_urgency <= 0.17464734613895416 (NaN: left) */
+  {1, -0.009598494973033667, 0, 67, 82}, /* node 66: IF theta <= -0.009598494973033667 (NaN: right) */
+  {1, -0.03638976626098156, 0, 68, 75}, /* node 67: IF theta <= -0.03638976626098156 (NaN: right) */
+  {0, -0.4040477424860001, 0, 69, 72}, /* node 68: IF x <= -0.40404775738716125 (NaN: right) */
+  {0, -0.5095480978488923, 1, 70, 71}, /* node 69: IF x <= -0.509548082947731 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 70: THEN force = 2.0454330891370773 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 71: THEN force = 0.6372090322630746 */
+  {1, -0.05127155967056752, 0, 73, 74}, /* node 72: IF theta <= -0.05127156153321266 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 73: THEN force = -1.197812430784562 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 74: THEN force = -0.7139084134366627 */
+  {0, -0.385024979710579, 0, 76, 79}, /* node 75: IF x <= -0.3850249946117401 (NaN: right) */
+  {0, -0.5099561512470246, 1, 77, 78}, /* node 76: IF x <= -0.5099561810493469 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 77: THEN force = 2.3325821359952292 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 78: THEN force = 1.4744180596393088 */
+  {0, -0.05824843235313893, 0, 80, 81}, /* node 79: IF x <= -0.05824843421578407 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 80: THEN force = -0.4341674368127387 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 81: THEN force = 0.21676867593761745 */
+  {1, 0.03204326890408992, 1, 83, 90}, /* node 82: IF theta <= 0.03204326890408993 (NaN: left) */
+  {0, -0.33475334942340856, 0, 84, 87}, /* node 83: IF x <= -0.3347533494234085 (NaN: right) */
+  {0, -0.43191219866275793, 1, 85, 86}, /* node 84: IF x <= -0.43191221356391907 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 85: THEN force = 2.515944601768671 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 86: THEN force = 1.845871635948319 */
+  {4, 0.06311175599694252, 0, 88, 89}, /* node 87: IF pole_urgency <= 0.06311175227165222 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 88: THEN force = 0.43582080115077393 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 89: THEN force = 0.9479929074693891 */
+  {1, 0.04437419585883617, 1, 91, 94}, /* node 90: IF theta <= 0.044374195858836174 (NaN: left) */
+  {0, -0.185684509575367, 0, 92, 93}, /* node 91: IF x <= -0.18568451702594757 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 92: THEN force = 2.137109919505961 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 93: THEN force = 1.4333886067004915 */
+  {1, 0.05490628443658351, 1, 95, 96}, /* node 94: IF theta <= 0.05490628257393837 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 95: THEN force = 2.068142246739611 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 96: THEN force = 2.5549920678616846 */
+  {1, -0.022200045175850395, 0, 98, 113}, /* node 97: IF theta <= -0.022200046107172966 (NaN: right) */
+  {1, -0.04407368041574956, 0, 99, 106}, /* node 98: IF theta <= -0.0440736822783947 (NaN: right) */
+  {4, 0.3763331621885299, 1, 100, 103}, /* node 99: IF pole_urgency <= 0.37633316218852997 (NaN: left) */
+  {1, -0.05456742830574513, 0, 101, 102}, /* node 100: IF theta <= -0.054567428305745125 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 101: THEN force = -0.4714336808966963 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 102: THEN force = 0.10657710805354477 */
+  {0, 0.014373673591762781, 1, 104, 105}, /* node 103: IF x <= 0.014373673126101494 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 104: THEN force = 1.7108567394316196 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 105: THEN force = -0.06969660520553589 */
+  {4, 0.37645967304706573, 1, 107, 110}, /* node 106: IF pole_urgency <= 0.37645967304706573 (NaN: left) */
+  {0, -0.38847865164279943, 0, 108, 109}, /* node 107: IF x <= -0.3884786516427994 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 108: THEN force = 1.9223918036410683 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 109: THEN force = 0.7209982700890797 */
+  {3, 2.251242756843567, 1, 111, 112}, /* node 110: IF theta_dot <= 2.251242756843567 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 111: THEN force = 1.617335897116434 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 112: THEN force = 2.405005239305042 */
+  {1, -0.0031910751713439822, 0, 114, 121}, /* node 113: IF theta <= -0.003191075287759304 (NaN: right) */
+  {4, 0.3855621069669723, 1, 115, 118}, /* node 114: IF pole_urgency <= 0.38556209206581116 (NaN: left) */
+  {0, -0.05720406211912633, 0, 116, 117}, /* node 115: IF x <= -0.05720406398177147 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 116: THEN force = 1.0770756895617637 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 117: THEN force = 1.4784406499411542 */
+  {4, 0.42798544466495514, 1, 119, 120}, /* node 118: IF pole_urgency <= 0.42798542976379395 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 119: THEN force = 1.9889895442174748 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 120: THEN force = 2.635250629163256 */
+  {4, 0.21891614049673078, 0, 122, 125}, /* node 121: IF pole_urgency <= 0.2189161404967308 (NaN: right) */
+  {2, -0.46571590006351476, 0, 123, 124}, /* node 122: IF x_dot <= -0.4657159149646759 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 123: THEN force = 0.8037249719373505 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 124: THEN force = 1.7400059236903784 */
+  {0, -0.08010948821902275, 0, 126, 127}, /* node 125: IF x <= -0.08010948821902275 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 126: THEN force = 1.7337100202962756 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 127: THEN force = 2.1242251614365637 */
+  {4, 0.1423899605870247, 1, 129, 192}, /* node 128: IF pole_urgency <= 0.1423899531364441 (NaN: left) */
+  {0, 0.3273214548826217, 0, 130, 161}, /* node 129: IF x <= 0.32732143998146057 (NaN: right) */
+  {4, -0.027571595273911953, 1, 131, 146}, /* node 130: IF pole_urgency <= -0.027571596205234528 (NaN: left) */
+  {1, 0.014993550721555948, 1, 132, 139}, /* node 131: IF theta <= 0.014993550255894661 (NaN: left) */
+  {1, -0.015354477334767582, 0, 133, 136}, /* node 132: IF theta <= -0.015354477800428867 (NaN: right) */
+  {1, -0.029774471186101437, 0, 134, 135}, /* node 133: IF theta <= -0.029774471186101437 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 134: THEN force = -2.878373664968154 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 135: THEN force = -2.735879901875841 */
+  {0, 0.28233905136585236, 0, 137, 138}, /* node 136: IF x <= 0.28233905136585236 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 137: THEN force = -2.1902444427077836 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 138: THEN force = -2.6666271248950233 */
+  {1, 0.038851266726851456, 1, 140, 143}, /* node 139: IF theta <= 0.03885126672685146 (NaN: left) */
+  {4, -0.2068731859326363, 0, 141, 142}, /* node 140: IF pole_urgency <= -0.20687319338321686 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 141: THEN force = -2.7548723419507346 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 142: THEN force = -1.7794507328481948 */
+  {0, 0.29259319603443146, 1, 144, 145}, /* node 143: IF x <= 0.29259319603443146 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 144: THEN force = 0.11121193766593933 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 145: THEN force = -2.0288355350494385 */
+  {1, 0.03117179777473211, 1, 147, 154}, /* node 146: IF theta <= 0.031171797774732113 (NaN: left) */
+  {0, 0.2882196456193924, 1, 148, 151}, /* node 147: IF x <= 0.2882196456193924 (NaN: left) */
+  {1, -0.01519908430054784, 0, 149, 150}, /* node 148: IF theta <= -0.015199084300547838 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 149: THEN force = -2.084237184524536 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 150: THEN force = -1.2467605143444993 */
+  {4, 0.09375982359051704, 1, 152, 153}, /* node 151: IF pole_urgency <= 0.09375981986522675 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 152: THEN force = -2.273633984084695 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 153: THEN force = -1.5131007024220058 */
+  {0, 0.29514347016811365, 1, 155, 158}, /* node 154: IF x <= 0.2951434701681137 (NaN: left) */
+  {0, 0.26371960341930384, 0, 156, 157}, /* node 155: IF x <= 0.2637195885181427 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 156: THEN force = 0.5875037287672361 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 157: THEN force = 0.10502898118769129 */
+  {3, -0.27578775584697723, 0, 159, 160}, /* node 158: IF theta_dot <= -0.2757877707481384 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 159: THEN force = -2.5005173683166504 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 160: THEN force = -0.9032444572076201 */
+  {4, 0.0988478846848011, 1, 162, 177}, /* node 161: IF pole_urgency <= 0.0988478846848011 (NaN: left) */
+  {0, 0.4057056754827499, 0, 163, 170}, /* node 162: IF x <= 0.40570567548274994 (NaN: right) */
+  {1, 0.030060223303735253, 1, 164, 167}, /* node 163: IF theta <= 0.030060223303735256 (NaN: left) */
+  {4, -0.006327834213152529, 1, 165, 166}, /* node 164: IF pole_urgency <= -0.0063278344459831715 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 165: THEN force = -2.854408361623141 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 166: THEN force = -2.5420774989280837 */
+  {2, -0.05214128829538823, 0, 168, 169}, /* node 167: IF x_dot <= -0.05214128829538822 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 168: THEN force = -2.745706230401993 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 169: THEN force = -1.9165760739283129 */
+  {4, -0.02192186657339335, 1, 171, 174}, /* node 170: IF pole_urgency <= -0.02192186750471592 (NaN: left) */
+  {0, 0.4666633754968643, 0, 172, 173}, /* node 171: IF x <= 0.4666633754968643 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 172: THEN force = -2.9672825242754675 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 173: THEN force = -2.9967205939789165 */
+  {0, 0.5454289615154265, 0, 175, 176}, /* node 174: IF x <= 0.5454289615154266 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 175: THEN force = -2.814423314500802 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 176: THEN force = -2.9764036899280857 */
+  {0, 0.4643149226903915, 0, 178, 185}, /* node 177: IF x <= 0.46431490778923035 (NaN: right) */
+  {0, 0.3667690604925155, 0, 179, 182}, /* node 178: IF x <= 0.36676906049251556 (NaN: right) */
+  {1, 0.035415658727288246, 1, 180, 181}, /* node 179: IF theta <= 0.035415658727288246 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 180: THEN force = -1.7964640990743097 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 181: THEN force = -0.7236724913120269 */
+  {4, 0.1262831017374992, 1, 183, 184}, /* node 182: IF pole_urgency <= 0.12628310173749924 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 183: THEN force = -2.279521513629604 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 184: THEN force = -1.9153477677277155 */
+  {0, 0.5846330225467682, 0, 186, 189}, /* node 185: IF x <= 0.5846329927444458 (NaN: right) */
+  {2, -0.3126773089170456, 0, 187, 188}, /* node 186: IF x_dot <= -0.3126773238182068 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 187: THEN force = -2.7327916902654312 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 188: THEN force = -2.49564348326789 */
+  {0, 0.705835610628128, 0, 190, 191}, /* node 189: IF x <= 0.705835610628128 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 190: THEN force = -2.819843444824219 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 191: THEN force = -2.9729089826345443 */
+  {0, 0.482160821557045, 1, 193, 224}, /* node 192: IF x <= 0.482160821557045 (NaN: left) */
+  {4, 0.34562768042087555, 1, 194, 209}, /* node 193: IF pole_urgency <= 0.34562768042087555 (NaN: left) */
+  {0, 0.29195944964885706, 0, 195, 202}, /* node 194: IF x <= 0.2919594496488571 (NaN: right) */
+  {1, 0.001612771244253963, 1, 196, 199}, /* node 195: IF theta <= 0.0016127711860463023 (NaN: left) */
+  {4, 0.30565725266933436, 1, 197, 198}, /* node 196: IF pole_urgency <= 0.3056572526693344 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 197: THEN force = -0.7357143075377853 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 198: THEN force = 0.251987062394619 */
+  {1, 0.025186319835484028, 1, 200, 201}, /* node 199: IF theta <= 0.025186318904161453 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 200: THEN force = -0.1476658262086637 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 201: THEN force = 0.7529414125851223 */
+  {4, 0.2555479854345321, 1, 203, 206}, /* node 202: IF pole_urgency <= 0.25554797053337097 (NaN: left) */
+  {0, 0.3802465945482254, 0, 204, 205}, /* node 203: IF x <= 0.3802465945482254 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 204: THEN force = -1.1796201052727984 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 205: THEN force = -1.5883156367474132 */
+  {0, 0.35805387794971466, 0, 207, 208}, /* node 206: IF x <= 0.35805387794971466 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 207: THEN force = -0.4418147951364517 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 208: THEN force = -0.9922458888853297 */
+  {4, 0.3996147364377975, 1, 210, 217}, /* node 209: IF pole_urgency <= 0.39961473643779755 (NaN: left) */
+  {0, 0.3574482351541519, 1, 211, 214}, /* node 210: IF x <= 0.3574482351541519 (NaN: left) */
+  {1, 0.007437199587002397, 1, 212, 213}, /* node 211: IF theta <= 0.007437199354171753 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 212: THEN force = 0.04250965711589043 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 213: THEN force = 0.7839363254606724 */
+  {0, 0.4229195863008499, 0, 215, 216}, /* node 214: IF x <= 0.4229195713996887 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 215: THEN force = -0.3598425080999732 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 216: THEN force = -0.751213788986206 */
+  {0, 0.39496861398220057, 1, 218, 221}, /* node 217: IF x <= 0.3949686139822006 (NaN: left) */
+  {4, 0.4356361478567123, 0, 219, 220}, /* node 218: IF pole_urgency <= 0.43563613295555115 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 219: THEN force = 1.0604598186910152 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 220: THEN force = 2.073673927783966 */
+  {4, 0.41595964133739466, 0, 222, 223}, /* node 221: IF pole_urgency <= 0.4159596264362335 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 222: THEN force = -0.4025348424911499 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 223: THEN force = 0.13848332714821612 */
+  {4, 0.27962644398212433, 1, 225, 240}, /* node 224: IF pole_urgency <= 0.27962642908096313 (NaN: left) */
+  {0, 0.6414317190647125, 0, 226, 233}, /* node 225: IF x <= 0.6414316892623901 (NaN: right) */
+  {4, 0.20237114280462262, 1, 227, 230}, /* node 226: IF pole_urgency <= 0.20237113535404205 (NaN: left) */
+  {0, 0.5637502372264861, 0, 228, 229}, /* node 227: IF x <= 0.5637502074241638 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 228: THEN force = -2.017051621487266 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 229: THEN force = -2.351603721463403 */
+  {0, 0.5861866176128386, 1, 231, 232}, /* node 230: IF x <= 0.5861865878105164 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 231: THEN force = -1.5845675410293951 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 232: THEN force = -1.9686685502529144 */
+  {4, 0.2579924613237381, 1, 234, 237}, /* node 233: IF pole_urgency <= 0.2579924613237381 (NaN: left) */
+  {0, 0.7660896480083464, 0, 235, 236}, /* node 234: IF x <= 0.7660896480083466 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 235: THEN force = -2.559482593536377 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 236: THEN force = -2.8993435915778667 */
+  {2, -0.538042575120926, 0, 238, 239}, /* node 237: IF x_dot <= -0.5380425751209259 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 238: THEN force = -2.71781317392985 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 239: THEN force = -2.1036388252092446 */
+  {1, 0.03451398573815822, 1, 241, 248}, /* node 240: IF theta <= 0.03451398387551308 (NaN: left) */
+  {0, 0.7997555434703826, 1, 242, 245}, /* node 241: IF x <= 0.7997555434703827 (NaN: left) */
+  {4, 0.38887329399585724, 1, 243, 244}, /* node 242: IF pole_urgency <= 0.38887327909469604 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 243: THEN force = -1.3818231407673127 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 244: THEN force = -0.6963725745677948 */
+  {4, 0.43763826787471766, 1, 246, 247}, /* node 245: IF pole_urgency <= 0.4376382529735565 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 246: THEN force = -2.4931443333625793 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 247: THEN force = -0.9820895195007324 */
+  {4, 0.34999091923236847, 1, 249, 252}, /* node 248: IF pole_urgency <= 0.34999091923236847 (NaN: left) */
+  {0, 0.762772649526596, 0, 250, 251}, /* node 249: IF x <= 0.7627726197242737 (NaN: right) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 250: THEN force = -0.9009053707122803 */
+  {-1, 0.0, 0, -1, -1}, /* leaf 251: THEN force = -0.4519118294119835 */
+  {0, 1.001596987247467, 1, 253, 254}, /* node 252: IF x <= 1.0015969276428223 (NaN: left) */
+  {-1, 0.0, 0, -1, -1}, /* leaf 253: THEN force = 0.43289451003074647 */
+  {-1, 0.0, 0, -1, -1} /* leaf 254: THEN force = 0.5533897678057352 */
 };
 
 int treegen_controller_path(const double obs[TREEGEN_CONTROLLER_N_INPUTS], int nodes[TREEGEN_CONTROLLER_MAX_PATH])
 {
-    const double x = obs[0];
-    const double theta = obs[1];
-    const double x_dot = obs[2];
-    const double theta_dot = obs[3];
-    double values[5];
-    int n = 0;
-    int node = 0;
-    values[0] = x; /* x */
-    values[1] = theta; /* theta */
-    values[2] = x_dot; /* x_dot */
-    values[3] = theta_dot; /* theta_dot */
-    values[4] = theta + rounded(0.2 * theta_dot); /* pole_urgency */
-    while (treegen_controller_nodes[node].feature >= 0) {
-        const struct treegen_controller_node *rule = &treegen_controller_nodes[node];
-        const double v = values[rule->feature];
-        const int go_left = rule->missing_left ? !(v > rule->bound) : (v <= rule->bound);
-        nodes[n++] = node;
-        node = go_left ? rule->left : rule->right;
-    }
+  const double x = obs[0];
+  const double theta = obs[1];
+  const double x_dot = obs[2];
+  const double theta_dot = obs[3];
+  double values[5];
+  int n = 0;
+  int node = 0;
+  values[0] = x; /* x */
+  values[1] = theta; /* theta */
+  values[2] = x_dot; /* x_dot */
+  values[3] = theta_dot; /* theta_dot */
+  values[4] = theta + rounded(0.2 * theta_dot); /* pole_urgency */
+  while (treegen_controller_nodes[node].feature >= 0) {
+    const struct treegen_controller_node *rule = &treegen_controller_nodes[node];
+    const double v = values[rule->feature];
+    const int go_left = rule->missing_left ? !(v > rule->bound) : (v <= rule->bound);
     nodes[n++] = node;
-    return n;
+    node = go_left ? rule->left : rule->right;
+  }
+  nodes[n++] = node;
+  return n;
 }
 
 const char *treegen_controller_rule(int node)
 {
-    switch (node) {
-    case 0: return "node 0: IF x <= 0.23508254438638687 (NaN: left) THEN node 1 ELSE node 128";
-    case 1: return "node 1: IF pole_urgency <= 0.00743443937972188 (NaN: left) THEN node 2 ELSE node 65";
-    case 2: return "node 2: IF theta <= -0.011639063712209463 (NaN: right) THEN node 3 ELSE node 34";
-    case 3: return "node 3: IF theta <= -0.03315220586955547 (NaN: right) THEN node 4 ELSE node 19";
-    case 4: return "node 4: IF x <= -0.573478490114212 (NaN: right) THEN node 5 ELSE node 12";
-    case 5: return "node 5: IF x_dot <= 0.24007011204957962 (NaN: left) THEN node 6 ELSE node 9";
-    case 6: return "node 6: IF pole_urgency <= -0.10357357561588287 (NaN: right) THEN node 7 ELSE node 8";
-    case 7: return "leaf 7: THEN force = 0.9339825361967087";
-    case 8: return "leaf 8: THEN force = 1.6718488136927288";
-    case 9: return "node 9: IF theta_dot <= -0.9294143617153168 (NaN: right) THEN node 10 ELSE node 11";
-    case 10: return "leaf 10: THEN force = -0.7827835232019424";
-    case 11: return "leaf 11: THEN force = 0.08307526012261708";
-    case 12: return "node 12: IF theta <= -0.05753149837255478 (NaN: right) THEN node 13 ELSE node 16";
-    case 13: return "node 13: IF pole_urgency <= -0.031052193604409695 (NaN: left) THEN node 14 ELSE node 15";
-    case 14: return "leaf 14: THEN force = -2.6611509641069313";
-    case 15: return "leaf 15: THEN force = -2.1023300391435624";
-    case 16: return "node 16: IF x <= -0.2981730252504349 (NaN: right) THEN node 17 ELSE node 18";
-    case 17: return "leaf 17: THEN force = -0.9733215209906516";
-    case 18: return "leaf 18: THEN force = -2.0596998805890916";
-    case 19: return "node 19: IF x <= -0.3373526334762573 (NaN: right) THEN node 20 ELSE node 27";
-    case 20: return "node 20: IF theta_dot <= -0.4181608408689499 (NaN: left) THEN node 21 ELSE node 24";
-    case 21: return "node 21: IF x_dot <= 0.34654848277568817 (NaN: left) THEN node 22 ELSE node 23";
-    case 22: return "leaf 22: THEN force = -0.08862375606344465";
-    case 23: return "leaf 23: THEN force = -1.1549910329282285";
-    case 24: return "node 24: IF x <= -0.5466606616973877 (NaN: right) THEN node 25 ELSE node 26";
-    case 25: return "leaf 25: THEN force = 2.0009193132663596";
-    case 26: return "leaf 26: THEN force = 0.9023077664605808";
-    case 27: return "node 27: IF theta <= -0.02154126949608326 (NaN: right) THEN node 28 ELSE node 31";
-    case 28: return "node 28: IF x_dot <= 0.24821245670318604 (NaN: left) THEN node 29 ELSE node 30";
-    case 29: return "leaf 29: THEN force = -1.6908070135586195";
-    case 30: return "leaf 30: THEN force = -1.3563205733827413";
-    case 31: return "node 31: IF x <= 0.010735416319221258 (NaN: left) THEN node 32 ELSE node 33";
-    case 32: return "leaf 32: THEN force = -1.270149446844688";
-    case 33: return "leaf 33: THEN force = -0.7157056400210576";
-    case 34: return "node 34: IF theta <= 0.010854750405997038 (NaN: left) THEN node 35 ELSE node 50";
-    case 35: return "node 35: IF x <= -0.3607339411973953 (NaN: right) THEN node 36 ELSE node 43";
-    case 36: return "node 36: IF pole_urgency <= -0.10211435705423355 (NaN: right) THEN node 37 ELSE node 40";
-    case 37: return "node 37: IF x_dot <= 0.29786601662635803 (NaN: right) THEN node 38 ELSE node 39";
-    case 38: return "leaf 38: THEN force = 0.417248789469401";
-    case 39: return "leaf 39: THEN force = -0.6237251072272878";
-    case 40: return "node 40: IF pole_urgency <= -0.06152202561497688 (NaN: right) THEN node 41 ELSE node 42";
-    case 41: return "leaf 41: THEN force = 1.2307572659650228";
-    case 42: return "leaf 42: THEN force = 1.9553548662286055";
-    case 43: return "node 43: IF x <= 0.0024703392991796136 (NaN: left) THEN node 44 ELSE node 47";
-    case 44: return "node 44: IF x <= -0.060559093952178955 (NaN: right) THEN node 45 ELSE node 46";
-    case 45: return "leaf 45: THEN force = -1.0617824506139457";
-    case 46: return "leaf 46: THEN force = -0.6554586216638382";
-    case 47: return "node 47: IF x <= 0.18493393808603287 (NaN: left) THEN node 48 ELSE node 49";
-    case 48: return "leaf 48: THEN force = 0.11630280562019421";
-    case 49: return "leaf 49: THEN force = -1.460787459023017";
-    case 50: return "node 50: IF pole_urgency <= -0.07177314534783363 (NaN: right) THEN node 51 ELSE node 58";
-    case 51: return "node 51: IF x <= -0.023613430559635162 (NaN: left) THEN node 52 ELSE node 55";
-    case 52: return "node 52: IF x <= -0.3985022008419037 (NaN: right) THEN node 53 ELSE node 54";
-    case 53: return "leaf 53: THEN force = 0.563527788670099";
-    case 54: return "leaf 54: THEN force = -0.5281799477960883";
-    case 55: return "node 55: IF pole_urgency <= -0.15941675007343292 (NaN: right) THEN node 56 ELSE node 57";
-    case 56: return "leaf 56: THEN force = -0.31394568458710786";
-    case 57: return "leaf 57: THEN force = 0.47435585409554776";
-    case 58: return "node 58: IF x_dot <= 0.0699629932641983 (NaN: right) THEN node 59 ELSE node 62";
-    case 59: return "node 59: IF x <= -0.22519801557064056 (NaN: right) THEN node 60 ELSE node 61";
-    case 60: return "leaf 60: THEN force = 1.4656046572152848";
-    case 61: return "leaf 61: THEN force = -0.2837914079476503";
-    case 62: return "node 62: IF pole_urgency <= -0.029052588157355785 (NaN: left) THEN node 63 ELSE node 64";
-    case 63: return "leaf 63: THEN force = 0.3796246088799331";
-    case 64: return "leaf 64: THEN force = 1.5769641495015307";
-    case 65: return "node 65: IF pole_urgency <= 0.17464734613895416 (NaN: left) THEN node 66 ELSE node 97";
-    case 66: return "node 66: IF theta <= -0.009598494973033667 (NaN: right) THEN node 67 ELSE node 82";
-    case 67: return "node 67: IF theta <= -0.03638976626098156 (NaN: right) THEN node 68 ELSE node 75";
-    case 68: return "node 68: IF x <= -0.40404775738716125 (NaN: right) THEN node 69 ELSE node 72";
-    case 69: return "node 69: IF x <= -0.509548082947731 (NaN: left) THEN node 70 ELSE node 71";
-    case 70: return "leaf 70: THEN force = 2.0454330891370773";
-    case 71: return "leaf 71: THEN force = 0.6372090322630746";
-    case 72: return "node 72: IF theta <= -0.05127156153321266 (NaN: right) THEN node 73 ELSE node 74";
-    case 73: return "leaf 73: THEN force = -1.197812430784562";
-    case 74: return "leaf 74: THEN force = -0.7139084134366627";
-    case 75: return "node 75: IF x <= -0.3850249946117401 (NaN: right) THEN node 76 ELSE node 79";
-    case 76: return "node 76: IF x <= -0.5099561810493469 (NaN: left) THEN node 77 ELSE node 78";
-    case 77: return "leaf 77: THEN force = 2.3325821359952292";
-    case 78: return "leaf 78: THEN force = 1.4744180596393088";
-    case 79: return "node 79: IF x <= -0.05824843421578407 (NaN: right) THEN node 80 ELSE node 81";
-    case 80: return "leaf 80: THEN force = -0.4341674368127387";
-    case 81: return "leaf 81: THEN force = 0.21676867593761745";
-    case 82: return "node 82: IF theta <= 0.03204326890408993 (NaN: left) THEN node 83 ELSE node 90";
-    case 83: return "node 83: IF x <= -0.3347533494234085 (NaN: right) THEN node 84 ELSE node 87";
-    case 84: return "node 84: IF x <= -0.43191221356391907 (NaN: left) THEN node 85 ELSE node 86";
-    case 85: return "leaf 85: THEN force = 2.515944601768671";
-    case 86: return "leaf 86: THEN force = 1.845871635948319";
-    case 87: return "node 87: IF pole_urgency <= 0.06311175227165222 (NaN: right) THEN node 88 ELSE node 89";
-    case 88: return "leaf 88: THEN force = 0.43582080115077393";
-    case 89: return "leaf 89: THEN force = 0.9479929074693891";
-    case 90: return "node 90: IF theta <= 0.044374195858836174 (NaN: left) THEN node 91 ELSE node 94";
-    case 91: return "node 91: IF x <= -0.18568451702594757 (NaN: right) THEN node 92 ELSE node 93";
-    case 92: return "leaf 92: THEN force = 2.137109919505961";
-    case 93: return "leaf 93: THEN force = 1.4333886067004915";
-    case 94: return "node 94: IF theta <= 0.05490628257393837 (NaN: left) THEN node 95 ELSE node 96";
-    case 95: return "leaf 95: THEN force = 2.068142246739611";
-    case 96: return "leaf 96: THEN force = 2.5549920678616846";
-    case 97: return "node 97: IF theta <= -0.022200046107172966 (NaN: right) THEN node 98 ELSE node 113";
-    case 98: return "node 98: IF theta <= -0.0440736822783947 (NaN: right) THEN node 99 ELSE node 106";
-    case 99: return "node 99: IF pole_urgency <= 0.37633316218852997 (NaN: left) THEN node 100 ELSE node 103";
-    case 100: return "node 100: IF theta <= -0.054567428305745125 (NaN: right) THEN node 101 ELSE node 102";
-    case 101: return "leaf 101: THEN force = -0.4714336808966963";
-    case 102: return "leaf 102: THEN force = 0.10657710805354477";
-    case 103: return "node 103: IF x <= 0.014373673126101494 (NaN: left) THEN node 104 ELSE node 105";
-    case 104: return "leaf 104: THEN force = 1.7108567394316196";
-    case 105: return "leaf 105: THEN force = -0.06969660520553589";
-    case 106: return "node 106: IF pole_urgency <= 0.37645967304706573 (NaN: left) THEN node 107 ELSE node 110";
-    case 107: return "node 107: IF x <= -0.3884786516427994 (NaN: right) THEN node 108 ELSE node 109";
-    case 108: return "leaf 108: THEN force = 1.9223918036410683";
-    case 109: return "leaf 109: THEN force = 0.7209982700890797";
-    case 110: return "node 110: IF theta_dot <= 2.251242756843567 (NaN: left) THEN node 111 ELSE node 112";
-    case 111: return "leaf 111: THEN force = 1.617335897116434";
-    case 112: return "leaf 112: THEN force = 2.405005239305042";
-    case 113: return "node 113: IF theta <= -0.003191075287759304 (NaN: right) THEN node 114 ELSE node 121";
-    case 114: return "node 114: IF pole_urgency <= 0.38556209206581116 (NaN: left) THEN node 115 ELSE node 118";
-    case 115: return "node 115: IF x <= -0.05720406398177147 (NaN: right) THEN node 116 ELSE node 117";
-    case 116: return "leaf 116: THEN force = 1.0770756895617637";
-    case 117: return "leaf 117: THEN force = 1.4784406499411542";
-    case 118: return "node 118: IF pole_urgency <= 0.42798542976379395 (NaN: left) THEN node 119 ELSE node 120";
-    case 119: return "leaf 119: THEN force = 1.9889895442174748";
-    case 120: return "leaf 120: THEN force = 2.635250629163256";
-    case 121: return "node 121: IF pole_urgency <= 0.2189161404967308 (NaN: right) THEN node 122 ELSE node 125";
-    case 122: return "node 122: IF x_dot <= -0.4657159149646759 (NaN: right) THEN node 123 ELSE node 124";
-    case 123: return "leaf 123: THEN force = 0.8037249719373505";
-    case 124: return "leaf 124: THEN force = 1.7400059236903784";
-    case 125: return "node 125: IF x <= -0.08010948821902275 (NaN: right) THEN node 126 ELSE node 127";
-    case 126: return "leaf 126: THEN force = 1.7337100202962756";
-    case 127: return "leaf 127: THEN force = 2.1242251614365637";
-    case 128: return "node 128: IF pole_urgency <= 0.1423899531364441 (NaN: left) THEN node 129 ELSE node 192";
-    case 129: return "node 129: IF x <= 0.32732143998146057 (NaN: right) THEN node 130 ELSE node 161";
-    case 130: return "node 130: IF pole_urgency <= -0.027571596205234528 (NaN: left) THEN node 131 ELSE node 146";
-    case 131: return "node 131: IF theta <= 0.014993550255894661 (NaN: left) THEN node 132 ELSE node 139";
-    case 132: return "node 132: IF theta <= -0.015354477800428867 (NaN: right) THEN node 133 ELSE node 136";
-    case 133: return "node 133: IF theta <= -0.029774471186101437 (NaN: right) THEN node 134 ELSE node 135";
-    case 134: return "leaf 134: THEN force = -2.878373664968154";
-    case 135: return "leaf 135: THEN force = -2.735879901875841";
-    case 136: return "node 136: IF x <= 0.28233905136585236 (NaN: right) THEN node 137 ELSE node 138";
-    case 137: return "leaf 137: THEN force = -2.1902444427077836";
-    case 138: return "leaf 138: THEN force = -2.6666271248950233";
-    case 139: return "node 139: IF theta <= 0.03885126672685146 (NaN: left) THEN node 140 ELSE node 143";
-    case 140: return "node 140: IF pole_urgency <= -0.20687319338321686 (NaN: right) THEN node 141 ELSE node 142";
-    case 141: return "leaf 141: THEN force = -2.7548723419507346";
-    case 142: return "leaf 142: THEN force = -1.7794507328481948";
-    case 143: return "node 143: IF x <= 0.29259319603443146 (NaN: left) THEN node 144 ELSE node 145";
-    case 144: return "leaf 144: THEN force = 0.11121193766593933";
-    case 145: return "leaf 145: THEN force = -2.0288355350494385";
-    case 146: return "node 146: IF theta <= 0.031171797774732113 (NaN: left) THEN node 147 ELSE node 154";
-    case 147: return "node 147: IF x <= 0.2882196456193924 (NaN: left) THEN node 148 ELSE node 151";
-    case 148: return "node 148: IF theta <= -0.015199084300547838 (NaN: right) THEN node 149 ELSE node 150";
-    case 149: return "leaf 149: THEN force = -2.084237184524536";
-    case 150: return "leaf 150: THEN force = -1.2467605143444993";
-    case 151: return "node 151: IF pole_urgency <= 0.09375981986522675 (NaN: left) THEN node 152 ELSE node 153";
-    case 152: return "leaf 152: THEN force = -2.273633984084695";
-    case 153: return "leaf 153: THEN force = -1.5131007024220058";
-    case 154: return "node 154: IF x <= 0.2951434701681137 (NaN: left) THEN node 155 ELSE node 158";
-    case 155: return "node 155: IF x <= 0.2637195885181427 (NaN: right) THEN node 156 ELSE node 157";
-    case 156: return "leaf 156: THEN force = 0.5875037287672361";
-    case 157: return "leaf 157: THEN force = 0.10502898118769129";
-    case 158: return "node 158: IF theta_dot <= -0.2757877707481384 (NaN: right) THEN node 159 ELSE node 160";
-    case 159: return "leaf 159: THEN force = -2.5005173683166504";
-    case 160: return "leaf 160: THEN force = -0.9032444572076201";
-    case 161: return "node 161: IF pole_urgency <= 0.0988478846848011 (NaN: left) THEN node 162 ELSE node 177";
-    case 162: return "node 162: IF x <= 0.40570567548274994 (NaN: right) THEN node 163 ELSE node 170";
-    case 163: return "node 163: IF theta <= 0.030060223303735256 (NaN: left) THEN node 164 ELSE node 167";
-    case 164: return "node 164: IF pole_urgency <= -0.0063278344459831715 (NaN: left) THEN node 165 ELSE node 166";
-    case 165: return "leaf 165: THEN force = -2.854408361623141";
-    case 166: return "leaf 166: THEN force = -2.5420774989280837";
-    case 167: return "node 167: IF x_dot <= -0.05214128829538822 (NaN: right) THEN node 168 ELSE node 169";
-    case 168: return "leaf 168: THEN force = -2.745706230401993";
-    case 169: return "leaf 169: THEN force = -1.9165760739283129";
-    case 170: return "node 170: IF pole_urgency <= -0.02192186750471592 (NaN: left) THEN node 171 ELSE node 174";
-    case 171: return "node 171: IF x <= 0.4666633754968643 (NaN: right) THEN node 172 ELSE node 173";
-    case 172: return "leaf 172: THEN force = -2.9672825242754675";
-    case 173: return "leaf 173: THEN force = -2.9967205939789165";
-    case 174: return "node 174: IF x <= 0.5454289615154266 (NaN: right) THEN node 175 ELSE node 176";
-    case 175: return "leaf 175: THEN force = -2.814423314500802";
-    case 176: return "leaf 176: THEN force = -2.9764036899280857";
-    case 177: return "node 177: IF x <= 0.46431490778923035 (NaN: right) THEN node 178 ELSE node 185";
-    case 178: return "node 178: IF x <= 0.36676906049251556 (NaN: right) THEN node 179 ELSE node 182";
-    case 179: return "node 179: IF theta <= 0.035415658727288246 (NaN: left) THEN node 180 ELSE node 181";
-    case 180: return "leaf 180: THEN force = -1.7964640990743097";
-    case 181: return "leaf 181: THEN force = -0.7236724913120269";
-    case 182: return "node 182: IF pole_urgency <= 0.12628310173749924 (NaN: left) THEN node 183 ELSE node 184";
-    case 183: return "leaf 183: THEN force = -2.279521513629604";
-    case 184: return "leaf 184: THEN force = -1.9153477677277155";
-    case 185: return "node 185: IF x <= 0.5846329927444458 (NaN: right) THEN node 186 ELSE node 189";
-    case 186: return "node 186: IF x_dot <= -0.3126773238182068 (NaN: right) THEN node 187 ELSE node 188";
-    case 187: return "leaf 187: THEN force = -2.7327916902654312";
-    case 188: return "leaf 188: THEN force = -2.49564348326789";
-    case 189: return "node 189: IF x <= 0.705835610628128 (NaN: right) THEN node 190 ELSE node 191";
-    case 190: return "leaf 190: THEN force = -2.819843444824219";
-    case 191: return "leaf 191: THEN force = -2.9729089826345443";
-    case 192: return "node 192: IF x <= 0.482160821557045 (NaN: left) THEN node 193 ELSE node 224";
-    case 193: return "node 193: IF pole_urgency <= 0.34562768042087555 (NaN: left) THEN node 194 ELSE node 209";
-    case 194: return "node 194: IF x <= 0.2919594496488571 (NaN: right) THEN node 195 ELSE node 202";
-    case 195: return "node 195: IF theta <= 0.0016127711860463023 (NaN: left) THEN node 196 ELSE node 199";
-    case 196: return "node 196: IF pole_urgency <= 0.3056572526693344 (NaN: left) THEN node 197 ELSE node 198";
-    case 197: return "leaf 197: THEN force = -0.7357143075377853";
-    case 198: return "leaf 198: THEN force = 0.251987062394619";
-    case 199: return "node 199: IF theta <= 0.025186318904161453 (NaN: left) THEN node 200 ELSE node 201";
-    case 200: return "leaf 200: THEN force = -0.1476658262086637";
-    case 201: return "leaf 201: THEN force = 0.7529414125851223";
-    case 202: return "node 202: IF pole_urgency <= 0.25554797053337097 (NaN: left) THEN node 203 ELSE node 206";
-    case 203: return "node 203: IF x <= 0.3802465945482254 (NaN: right) THEN node 204 ELSE node 205";
-    case 204: return "leaf 204: THEN force = -1.1796201052727984";
-    case 205: return "leaf 205: THEN force = -1.5883156367474132";
-    case 206: return "node 206: IF x <= 0.35805387794971466 (NaN: right) THEN node 207 ELSE node 208";
-    case 207: return "leaf 207: THEN force = -0.4418147951364517";
-    case 208: return "leaf 208: THEN force = -0.9922458888853297";
-    case 209: return "node 209: IF pole_urgency <= 0.39961473643779755 (NaN: left) THEN node 210 ELSE node 217";
-    case 210: return "node 210: IF x <= 0.3574482351541519 (NaN: left) THEN node 211 ELSE node 214";
-    case 211: return "node 211: IF theta <= 0.007437199354171753 (NaN: left) THEN node 212 ELSE node 213";
-    case 212: return "leaf 212: THEN force = 0.04250965711589043";
-    case 213: return "leaf 213: THEN force = 0.7839363254606724";
-    case 214: return "node 214: IF x <= 0.4229195713996887 (NaN: right) THEN node 215 ELSE node 216";
-    case 215: return "leaf 215: THEN force = -0.3598425080999732";
-    case 216: return "leaf 216: THEN force = -0.751213788986206";
-    case 217: return "node 217: IF x <= 0.3949686139822006 (NaN: left) THEN node 218 ELSE node 221";
-    case 218: return "node 218: IF pole_urgency <= 0.43563613295555115 (NaN: right) THEN node 219 ELSE node 220";
-    case 219: return "leaf 219: THEN force = 1.0604598186910152";
-    case 220: return "leaf 220: THEN force = 2.073673927783966";
-    case 221: return "node 221: IF pole_urgency <= 0.4159596264362335 (NaN: right) THEN node 222 ELSE node 223";
-    case 222: return "leaf 222: THEN force = -0.4025348424911499";
-    case 223: return "leaf 223: THEN force = 0.13848332714821612";
-    case 224: return "node 224: IF pole_urgency <= 0.27962642908096313 (NaN: left) THEN node 225 ELSE node 240";
-    case 225: return "node 225: IF x <= 0.6414316892623901 (NaN: right) THEN node 226 ELSE node 233";
-    case 226: return "node 226: IF pole_urgency <= 0.20237113535404205 (NaN: left) THEN node 227 ELSE node 230";
-    case 227: return "node 227: IF x <= 0.5637502074241638 (NaN: right) THEN node 228 ELSE node 229";
-    case 228: return "leaf 228: THEN force = -2.017051621487266";
-    case 229: return "leaf 229: THEN force = -2.351603721463403";
-    case 230: return "node 230: IF x <= 0.5861865878105164 (NaN: left) THEN node 231 ELSE node 232";
-    case 231: return "leaf 231: THEN force = -1.5845675410293951";
-    case 232: return "leaf 232: THEN force = -1.9686685502529144";
-    case 233: return "node 233: IF pole_urgency <= 0.2579924613237381 (NaN: left) THEN node 234 ELSE node 237";
-    case 234: return "node 234: IF x <= 0.7660896480083466 (NaN: right) THEN node 235 ELSE node 236";
-    case 235: return "leaf 235: THEN force = -2.559482593536377";
-    case 236: return "leaf 236: THEN force = -2.8993435915778667";
-    case 237: return "node 237: IF x_dot <= -0.5380425751209259 (NaN: right) THEN node 238 ELSE node 239";
-    case 238: return "leaf 238: THEN force = -2.71781317392985";
-    case 239: return "leaf 239: THEN force = -2.1036388252092446";
-    case 240: return "node 240: IF theta <= 0.03451398387551308 (NaN: left) THEN node 241 ELSE node 248";
-    case 241: return "node 241: IF x <= 0.7997555434703827 (NaN: left) THEN node 242 ELSE node 245";
-    case 242: return "node 242: IF pole_urgency <= 0.38887327909469604 (NaN: left) THEN node 243 ELSE node 244";
-    case 243: return "leaf 243: THEN force = -1.3818231407673127";
-    case 244: return "leaf 244: THEN force = -0.6963725745677948";
-    case 245: return "node 245: IF pole_urgency <= 0.4376382529735565 (NaN: left) THEN node 246 ELSE node 247";
-    case 246: return "leaf 246: THEN force = -2.4931443333625793";
-    case 247: return "leaf 247: THEN force = -0.9820895195007324";
-    case 248: return "node 248: IF pole_urgency <= 0.34999091923236847 (NaN: left) THEN node 249 ELSE node 252";
-    case 249: return "node 249: IF x <= 0.7627726197242737 (NaN: right) THEN node 250 ELSE node 251";
-    case 250: return "leaf 250: THEN force = -0.9009053707122803";
-    case 251: return "leaf 251: THEN force = -0.4519118294119835";
-    case 252: return "node 252: IF x <= 1.0015969276428223 (NaN: left) THEN node 253 ELSE node 254";
-    case 253: return "leaf 253: THEN force = 0.43289451003074647";
-    case 254: return "leaf 254: THEN force = 0.5533897678057352";
-    default: return (const char *)0;
-    }
+  switch (node) {
+  case 0: return "node 0: IF x <= 0.23508254438638687 (NaN: left) THEN node 1 ELSE node 128";
+  case 1: return "node 1: IF pole_urgency <= 0.00743443937972188 (NaN: left) THEN node 2 ELSE node 65";
+  case 2: return "node 2: IF theta <= -0.011639063712209463 (NaN: right) THEN node 3 ELSE node 34";
+  case 3: return "node 3: IF theta <= -0.03315220586955547 (NaN: right) THEN node 4 ELSE node 19";
+  case 4: return "node 4: IF x <= -0.573478490114212 (NaN: right) THEN node 5 ELSE node 12";
+  case 5: return "node 5: IF x_dot <= 0.24007011204957962 (NaN: left) THEN node 6 ELSE node 9";
+  case 6: return "node 6: IF pole_urgency <= -0.10357357561588287 (NaN: right) THEN node 7 ELSE node 8";
+  case 7: return "leaf 7: THEN force = 0.9339825361967087";
+  case 8: return "leaf 8: THEN force = 1.6718488136927288";
+  case 9: return "node 9: IF theta_dot <= -0.9294143617153168 (NaN: right) THEN node 10 ELSE node 11";
+  case 10: return "leaf 10: THEN force = -0.7827835232019424";
+  case 11: return "leaf 11: THEN force = 0.08307526012261708";
+  case 12: return "node 12: IF theta <= -0.05753149837255478 (NaN: right) THEN node 13 ELSE node 16";
+  case 13: return "node 13: IF pole_urgency <= -0.031052193604409695 (NaN: left) THEN node 14 ELSE node 15";
+  case 14: return "leaf 14: THEN force = -2.6611509641069313";
+  case 15: return "leaf 15: THEN force = -2.1023300391435624";
+  case 16: return "node 16: IF x <= -0.2981730252504349 (NaN: right) THEN node 17 ELSE node 18";
+  case 17: return "leaf 17: THEN force = -0.9733215209906516";
+  case 18: return "leaf 18: THEN force = -2.0596998805890916";
+  case 19: return "node 19: IF x <= -0.3373526334762573 (NaN: right) THEN node 20 ELSE node 27";
+  case 20: return "node 20: IF theta_dot <= -0.4181608408689499 (NaN: left) THEN node 21 ELSE node 24";
+  case 21: return "node 21: IF x_dot <= 0.34654848277568817 (NaN: left) THEN node 22 ELSE node 23";
+  case 22: return "leaf 22: THEN force = -0.08862375606344465";
+  case 23: return "leaf 23: THEN force = -1.1549910329282285";
+  case 24: return "node 24: IF x <= -0.5466606616973877 (NaN: right) THEN node 25 ELSE node 26";
+  case 25: return "leaf 25: THEN force = 2.0009193132663596";
+  case 26: return "leaf 26: THEN force = 0.9023077664605808";
+  case 27: return "node 27: IF theta <= -0.02154126949608326 (NaN: right) THEN node 28 ELSE node 31";
+  case 28: return "node 28: IF x_dot <= 0.24821245670318604 (NaN: left) THEN node 29 ELSE node 30";
+  case 29: return "leaf 29: THEN force = -1.6908070135586195";
+  case 30: return "leaf 30: THEN force = -1.3563205733827413";
+  case 31: return "node 31: IF x <= 0.010735416319221258 (NaN: left) THEN node 32 ELSE node 33";
+  case 32: return "leaf 32: THEN force = -1.270149446844688";
+  case 33: return "leaf 33: THEN force = -0.7157056400210576";
+  case 34: return "node 34: IF theta <= 0.010854750405997038 (NaN: left) THEN node 35 ELSE node 50";
+  case 35: return "node 35: IF x <= -0.3607339411973953 (NaN: right) THEN node 36 ELSE node 43";
+  case 36: return "node 36: IF pole_urgency <= -0.10211435705423355 (NaN: right) THEN node 37 ELSE node 40";
+  case 37: return "node 37: IF x_dot <= 0.29786601662635803 (NaN: right) THEN node 38 ELSE node 39";
+  case 38: return "leaf 38: THEN force = 0.417248789469401";
+  case 39: return "leaf 39: THEN force = -0.6237251072272878";
+  case 40: return "node 40: IF pole_urgency <= -0.06152202561497688 (NaN: right) THEN node 41 ELSE node 42";
+  case 41: return "leaf 41: THEN force = 1.2307572659650228";
+  case 42: return "leaf 42: THEN force = 1.9553548662286055";
+  case 43: return "node 43: IF x <= 0.0024703392991796136 (NaN: left) THEN node 44 ELSE node 47";
+  case 44: return "node 44: IF x <= -0.060559093952178955 (NaN: right) THEN node 45 ELSE node 46";
+  case 45: return "leaf 45: THEN force = -1.0617824506139457";
+  case 46: return "leaf 46: THEN force = -0.6554586216638382";
+  case 47: return "node 47: IF x <= 0.18493393808603287 (NaN: left) THEN node 48 ELSE node 49";
+  case 48: return "leaf 48: THEN force = 0.11630280562019421";
+  case 49: return "leaf 49: THEN force = -1.460787459023017";
+  case 50: return "node 50: IF pole_urgency <= -0.07177314534783363 (NaN: right) THEN node 51 ELSE node 58";
+  case 51: return "node 51: IF x <= -0.023613430559635162 (NaN: left) THEN node 52 ELSE node 55";
+  case 52: return "node 52: IF x <= -0.3985022008419037 (NaN: right) THEN node 53 ELSE node 54";
+  case 53: return "leaf 53: THEN force = 0.563527788670099";
+  case 54: return "leaf 54: THEN force = -0.5281799477960883";
+  case 55: return "node 55: IF pole_urgency <= -0.15941675007343292 (NaN: right) THEN node 56 ELSE node 57";
+  case 56: return "leaf 56: THEN force = -0.31394568458710786";
+  case 57: return "leaf 57: THEN force = 0.47435585409554776";
+  case 58: return "node 58: IF x_dot <= 0.0699629932641983 (NaN: right) THEN node 59 ELSE node 62";
+  case 59: return "node 59: IF x <= -0.22519801557064056 (NaN: right) THEN node 60 ELSE node 61";
+  case 60: return "leaf 60: THEN force = 1.4656046572152848";
+  case 61: return "leaf 61: THEN force = -0.2837914079476503";
+  case 62: return "node 62: IF pole_urgency <= -0.029052588157355785 (NaN: left) THEN node 63 ELSE node 64";
+  case 63: return "leaf 63: THEN force = 0.3796246088799331";
+  case 64: return "leaf 64: THEN force = 1.5769641495015307";
+  case 65: return "node 65: IF pole_urgency <= 0.17464734613895416 (NaN: left) THEN node 66 ELSE node 97";
+  case 66: return "node 66: IF theta <= -0.009598494973033667 (NaN: right) THEN node 67 ELSE node 82";
+  case 67: return "node 67: IF theta <= -0.03638976626098156 (NaN: right) THEN node 68 ELSE node 75";
+  case 68: return "node 68: IF x <= -0.40404775738716125 (NaN: right) THEN node 69 ELSE node 72";
+  case 69: return "node 69: IF x <= -0.509548082947731 (NaN: left) THEN node 70 ELSE node 71";
+  case 70: return "leaf 70: THEN force = 2.0454330891370773";
+  case 71: return "leaf 71: THEN force = 0.6372090322630746";
+  case 72: return "node 72: IF theta <= -0.05127156153321266 (NaN: right) THEN node 73 ELSE node 74";
+  case 73: return "leaf 73: THEN force = -1.197812430784562";
+  case 74: return "leaf 74: THEN force = -0.7139084134366627";
+  case 75: return "node 75: IF x <= -0.3850249946117401 (NaN: right) THEN node 76 ELSE node 79";
+  case 76: return "node 76: IF x <= -0.5099561810493469 (NaN: left) THEN node 77 ELSE node 78";
+  case 77: return "leaf 77: THEN force = 2.3325821359952292";
+  case 78: return "leaf 78: THEN force = 1.4744180596393088";
+  case 79: return "node 79: IF x <= -0.05824843421578407 (NaN: right) THEN node 80 ELSE node 81";
+  case 80: return "leaf 80: THEN force = -0.4341674368127387";
+  case 81: return "leaf 81: THEN force = 0.21676867593761745";
+  case 82: return "node 82: IF theta <= 0.03204326890408993 (NaN: left) THEN node 83 ELSE node 90";
+  case 83: return "node 83: IF x <= -0.3347533494234085 (NaN: right) THEN node 84 ELSE node 87";
+  case 84: return "node 84: IF x <= -0.43191221356391907 (NaN: left) THEN node 85 ELSE node 86";
+  case 85: return "leaf 85: THEN force = 2.515944601768671";
+  case 86: return "leaf 86: THEN force = 1.845871635948319";
+  case 87: return "node 87: IF pole_urgency <= 0.06311175227165222 (NaN: right) THEN node 88 ELSE node 89";
+  case 88: return "leaf 88: THEN force = 0.43582080115077393";
+  case 89: return "leaf 89: THEN force = 0.9479929074693891";
+  case 90: return "node 90: IF theta <= 0.044374195858836174 (NaN: left) THEN node 91 ELSE node 94";
+  case 91: return "node 91: IF x <= -0.18568451702594757 (NaN: right) THEN node 92 ELSE node 93";
+  case 92: return "leaf 92: THEN force = 2.137109919505961";
+  case 93: return "leaf 93: THEN force = 1.4333886067004915";
+  case 94: return "node 94: IF theta <= 0.05490628257393837 (NaN: left) THEN node 95 ELSE node 96";
+  case 95: return "leaf 95: THEN force = 2.068142246739611";
+  case 96: return "leaf 96: THEN force = 2.5549920678616846";
+  case 97: return "node 97: IF theta <= -0.022200046107172966 (NaN: right) THEN node 98 ELSE node 113";
+  case 98: return "node 98: IF theta <= -0.0440736822783947 (NaN: right) THEN node 99 ELSE node 106";
+  case 99: return "node 99: IF pole_urgency <= 0.37633316218852997 (NaN: left) THEN node 100 ELSE node 103";
+  case 100: return "node 100: IF theta <= -0.054567428305745125 (NaN: right) THEN node 101 ELSE node 102";
+  case 101: return "leaf 101: THEN force = -0.4714336808966963";
+  case 102: return "leaf 102: THEN force = 0.10657710805354477";
+  case 103: return "node 103: IF x <= 0.014373673126101494 (NaN: left) THEN node 104 ELSE node 105";
+  case 104: return "leaf 104: THEN force = 1.7108567394316196";
+  case 105: return "leaf 105: THEN force = -0.06969660520553589";
+  case 106: return "node 106: IF pole_urgency <= 0.37645967304706573 (NaN: left) THEN node 107 ELSE node 110";
+  case 107: return "node 107: IF x <= -0.3884786516427994 (NaN: right) THEN node 108 ELSE node 109";
+  case 108: return "leaf 108: THEN force = 1.9223918036410683";
+  case 109: return "leaf 109: THEN force = 0.7209982700890797";
+  case 110: return "node 110: IF theta_dot <= 2.251242756843567 (NaN: left) THEN node 111 ELSE node 112";
+  case 111: return "leaf 111: THEN force = 1.617335897116434";
+  case 112: return "leaf 112: THEN force = 2.405005239305042";
+  case 113: return "node 113: IF theta <= -0.003191075287759304 (NaN: right) THEN node 114 ELSE node 121";
+  case 114: return "node 114: IF pole_urgency <= 0.38556209206581116 (NaN: left) THEN node 115 ELSE node 118";
+  case 115: return "node 115: IF x <= -0.05720406398177147 (NaN: right) THEN node 116 ELSE node 117";
+  case 116: return "leaf 116: THEN force = 1.0770756895617637";
+  case 117: return "leaf 117: THEN force = 1.4784406499411542";
+  case 118: return "node 118: IF pole_urgency <= 0.42798542976379395 (NaN: left) THEN node 119 ELSE node 120";
+  case 119: return "leaf 119: THEN force = 1.9889895442174748";
+  case 120: return "leaf 120: THEN force = 2.635250629163256";
+  case 121: return "node 121: IF pole_urgency <= 0.2189161404967308 (NaN: right) THEN node 122 ELSE node 125";
+  case 122: return "node 122: IF x_dot <= -0.4657159149646759 (NaN: right) THEN node 123 ELSE node 124";
+  case 123: return "leaf 123: THEN force = 0.8037249719373505";
+  case 124: return "leaf 124: THEN force = 1.7400059236903784";
+  case 125: return "node 125: IF x <= -0.08010948821902275 (NaN: right) THEN node 126 ELSE node 127";
+  case 126: return "leaf 126: THEN force = 1.7337100202962756";
+  case 127: return "leaf 127: THEN force = 2.1242251614365637";
+  case 128: return "node 128: IF pole_urgency <= 0.1423899531364441 (NaN: left) THEN node 129 ELSE node 192";
+  case 129: return "node 129: IF x <= 0.32732143998146057 (NaN: right) THEN node 130 ELSE node 161";
+  case 130: return "node 130: IF pole_urgency <= -0.027571596205234528 (NaN: left) THEN node 131 ELSE node 146";
+  case 131: return "node 131: IF theta <= 0.014993550255894661 (NaN: left) THEN node 132 ELSE node 139";
+  case 132: return "node 132: IF theta <= -0.015354477800428867 (NaN: right) THEN node 133 ELSE node 136";
+  case 133: return "node 133: IF theta <= -0.029774471186101437 (NaN: right) THEN node 134 ELSE node 135";
+  case 134: return "leaf 134: THEN force = -2.878373664968154";
+  case 135: return "leaf 135: THEN force = -2.735879901875841";
+  case 136: return "node 136: IF x <= 0.28233905136585236 (NaN: right) THEN node 137 ELSE node 138";
+  case 137: return "leaf 137: THEN force = -2.1902444427077836";
+  case 138: return "leaf 138: THEN force = -2.6666271248950233";
+  case 139: return "node 139: IF theta <= 0.03885126672685146 (NaN: left) THEN node 140 ELSE node 143";
+  case 140: return "node 140: IF pole_urgency <= -0.20687319338321686 (NaN: right) THEN node 141 ELSE node 142";
+  case 141: return "leaf 141: THEN force = -2.7548723419507346";
+  case 142: return "leaf 142: THEN force = -1.7794507328481948";
+  case 143: return "node 143: IF x <= 0.29259319603443146 (NaN: left) THEN node 144 ELSE node 145";
+  case 144: return "leaf 144: THEN force = 0.11121193766593933";
+  case 145: return "leaf 145: THEN force = -2.0288355350494385";
+  case 146: return "node 146: IF theta <= 0.031171797774732113 (NaN: left) THEN node 147 ELSE node 154";
+  case 147: return "node 147: IF x <= 0.2882196456193924 (NaN: left) THEN node 148 ELSE node 151";
+  case 148: return "node 148: IF theta <= -0.015199084300547838 (NaN: right) THEN node 149 ELSE node 150";
+  case 149: return "leaf 149: THEN force = -2.084237184524536";
+  case 150: return "leaf 150: THEN force = -1.2467605143444993";
+  case 151: return "node 151: IF pole_urgency <= 0.09375981986522675 (NaN: left) THEN node 152 ELSE node 153";
+  case 152: return "leaf 152: THEN force = -2.273633984084695";
+  case 153: return "leaf 153: THEN force = -1.5131007024220058";
+  case 154: return "node 154: IF x <= 0.2951434701681137 (NaN: left) THEN node 155 ELSE node 158";
+  case 155: return "node 155: IF x <= 0.2637195885181427 (NaN: right) THEN node 156 ELSE node 157";
+  case 156: return "leaf 156: THEN force = 0.5875037287672361";
+  case 157: return "leaf 157: THEN force = 0.10502898118769129";
+  case 158: return "node 158: IF theta_dot <= -0.2757877707481384 (NaN: right) THEN node 159 ELSE node 160";
+  case 159: return "leaf 159: THEN force = -2.5005173683166504";
+  case 160: return "leaf 160: THEN force = -0.9032444572076201";
+  case 161: return "node 161: IF pole_urgency <= 0.0988478846848011 (NaN: left) THEN node 162 ELSE node 177";
+  case 162: return "node 162: IF x <= 0.40570567548274994 (NaN: right) THEN node 163 ELSE node 170";
+  case 163: return "node 163: IF theta <= 0.030060223303735256 (NaN: left) THEN node 164 ELSE node 167";
+  case 164: return "node 164: IF pole_urgency <= -0.0063278344459831715 (NaN: left) THEN node 165 ELSE node 166";
+  case 165: return "leaf 165: THEN force = -2.854408361623141";
+  case 166: return "leaf 166: THEN force = -2.5420774989280837";
+  case 167: return "node 167: IF x_dot <= -0.05214128829538822 (NaN: right) THEN node 168 ELSE node 169";
+  case 168: return "leaf 168: THEN force = -2.745706230401993";
+  case 169: return "leaf 169: THEN force = -1.9165760739283129";
+  case 170: return "node 170: IF pole_urgency <= -0.02192186750471592 (NaN: left) THEN node 171 ELSE node 174";
+  case 171: return "node 171: IF x <= 0.4666633754968643 (NaN: right) THEN node 172 ELSE node 173";
+  case 172: return "leaf 172: THEN force = -2.9672825242754675";
+  case 173: return "leaf 173: THEN force = -2.9967205939789165";
+  case 174: return "node 174: IF x <= 0.5454289615154266 (NaN: right) THEN node 175 ELSE node 176";
+  case 175: return "leaf 175: THEN force = -2.814423314500802";
+  case 176: return "leaf 176: THEN force = -2.9764036899280857";
+  case 177: return "node 177: IF x <= 0.46431490778923035 (NaN: right) THEN node 178 ELSE node 185";
+  case 178: return "node 178: IF x <= 0.36676906049251556 (NaN: right) THEN node 179 ELSE node 182";
+  case 179: return "node 179: IF theta <= 0.035415658727288246 (NaN: left) THEN node 180 ELSE node 181";
+  case 180: return "leaf 180: THEN force = -1.7964640990743097";
+  case 181: return "leaf 181: THEN force = -0.7236724913120269";
+  case 182: return "node 182: IF pole_urgency <= 0.12628310173749924 (NaN: left) THEN node 183 ELSE node 184";
+  case 183: return "leaf 183: THEN force = -2.279521513629604";
+  case 184: return "leaf 184: THEN force = -1.9153477677277155";
+  case 185: return "node 185: IF x <= 0.5846329927444458 (NaN: right) THEN node 186 ELSE node 189";
+  case 186: return "node 186: IF x_dot <= -0.3126773238182068 (NaN: right) THEN node 187 ELSE node 188";
+  case 187: return "leaf 187: THEN force = -2.7327916902654312";
+  case 188: return "leaf 188: THEN force = -2.49564348326789";
+  case 189: return "node 189: IF x <= 0.705835610628128 (NaN: right) THEN node 190 ELSE node 191";
+  case 190: return "leaf 190: THEN force = -2.819843444824219";
+  case 191: return "leaf 191: THEN force = -2.9729089826345443";
+  case 192: return "node 192: IF x <= 0.482160821557045 (NaN: left) THEN node 193 ELSE node 224";
+  case 193: return "node 193: IF pole_urgency <= 0.34562768042087555 (NaN: left) THEN node 194 ELSE node 209";
+  case 194: return "node 194: IF x <= 0.2919594496488571 (NaN: right) THEN node 195 ELSE node 202";
+  case 195: return "node 195: IF theta <= 0.0016127711860463023 (NaN: left) THEN node 196 ELSE node 199";
+  case 196: return "node 196: IF pole_urgency <= 0.3056572526693344 (NaN: left) THEN node 197 ELSE node 198";
+  case 197: return "leaf 197: THEN force = -0.7357143075377853";
+  case 198: return "leaf 198: THEN force = 0.251987062394619";
+  case 199: return "node 199: IF theta <= 0.025186318904161453 (NaN: left) THEN node 200 ELSE node 201";
+  case 200: return "leaf 200: THEN force = -0.1476658262086637";
+  case 201: return "leaf 201: THEN force = 0.7529414125851223";
+  case 202: return "node 202: IF pole_urgency <= 0.25554797053337097 (NaN: left) THEN node 203 ELSE node 206";
+  case 203: return "node 203: IF x <= 0.3802465945482254 (NaN: right) THEN node 204 ELSE node 205";
+  case 204: return "leaf 204: THEN force = -1.1796201052727984";
+  case 205: return "leaf 205: THEN force = -1.5883156367474132";
+  case 206: return "node 206: IF x <= 0.35805387794971466 (NaN: right) THEN node 207 ELSE node 208";
+  case 207: return "leaf 207: THEN force = -0.4418147951364517";
+  case 208: return "leaf 208: THEN force = -0.9922458888853297";
+  case 209: return "node 209: IF pole_urgency <= 0.39961473643779755 (NaN: left) THEN node 210 ELSE node 217";
+  case 210: return "node 210: IF x <= 0.3574482351541519 (NaN: left) THEN node 211 ELSE node 214";
+  case 211: return "node 211: IF theta <= 0.007437199354171753 (NaN: left) THEN node 212 ELSE node 213";
+  case 212: return "leaf 212: THEN force = 0.04250965711589043";
+  case 213: return "leaf 213: THEN force = 0.7839363254606724";
+  case 214: return "node 214: IF x <= 0.4229195713996887 (NaN: right) THEN node 215 ELSE node 216";
+  case 215: return "leaf 215: THEN force = -0.3598425080999732";
+  case 216: return "leaf 216: THEN force = -0.751213788986206";
+  case 217: return "node 217: IF x <= 0.3949686139822006 (NaN: left) THEN node 218 ELSE node 221";
+  case 218: return "node 218: IF pole_urgency <= 0.43563613295555115 (NaN: right) THEN node 219 ELSE node 220";
+  case 219: return "leaf 219: THEN force = 1.0604598186910152";
+  case 220: return "leaf 220: THEN force = 2.073673927783966";
+  case 221: return "node 221: IF pole_urgency <= 0.4159596264362335 (NaN: right) THEN node 222 ELSE node 223";
+  case 222: return "leaf 222: THEN force = -0.4025348424911499";
+  case 223: return "leaf 223: THEN force = 0.13848332714821612";
+  case 224: return "node 224: IF pole_urgency <= 0.27962642908096313 (NaN: left) THEN node 225 ELSE node 240";
+  case 225: return "node 225: IF x <= 0.6414316892623901 (NaN: right) THEN node 226 ELSE node 233";
+  case 226: return "node 226: IF pole_urgency <= 0.20237113535404205 (NaN: left) THEN node 227 ELSE node 230";
+  case 227: return "node 227: IF x <= 0.5637502074241638 (NaN: right) THEN node 228 ELSE node 229";
+  case 228: return "leaf 228: THEN force = -2.017051621487266";
+  case 229: return "leaf 229: THEN force = -2.351603721463403";
+  case 230: return "node 230: IF x <= 0.5861865878105164 (NaN: left) THEN node 231 ELSE node 232";
+  case 231: return "leaf 231: THEN force = -1.5845675410293951";
+  case 232: return "leaf 232: THEN force = -1.9686685502529144";
+  case 233: return "node 233: IF pole_urgency <= 0.2579924613237381 (NaN: left) THEN node 234 ELSE node 237";
+  case 234: return "node 234: IF x <= 0.7660896480083466 (NaN: right) THEN node 235 ELSE node 236";
+  case 235: return "leaf 235: THEN force = -2.559482593536377";
+  case 236: return "leaf 236: THEN force = -2.8993435915778667";
+  case 237: return "node 237: IF x_dot <= -0.5380425751209259 (NaN: right) THEN node 238 ELSE node 239";
+  case 238: return "leaf 238: THEN force = -2.71781317392985";
+  case 239: return "leaf 239: THEN force = -2.1036388252092446";
+  case 240: return "node 240: IF theta <= 0.03451398387551308 (NaN: left) THEN node 241 ELSE node 248";
+  case 241: return "node 241: IF x <= 0.7997555434703827 (NaN: left) THEN node 242 ELSE node 245";
+  case 242: return "node 242: IF pole_urgency <= 0.38887327909469604 (NaN: left) THEN node 243 ELSE node 244";
+  case 243: return "leaf 243: THEN force = -1.3818231407673127";
+  case 244: return "leaf 244: THEN force = -0.6963725745677948";
+  case 245: return "node 245: IF pole_urgency <= 0.4376382529735565 (NaN: left) THEN node 246 ELSE node 247";
+  case 246: return "leaf 246: THEN force = -2.4931443333625793";
+  case 247: return "leaf 247: THEN force = -0.9820895195007324";
+  case 248: return "node 248: IF pole_urgency <= 0.34999091923236847 (NaN: left) THEN node 249 ELSE node 252";
+  case 249: return "node 249: IF x <= 0.7627726197242737 (NaN: right) THEN node 250 ELSE node 251";
+  case 250: return "leaf 250: THEN force = -0.9009053707122803";
+  case 251: return "leaf 251: THEN force = -0.4519118294119835";
+  case 252: return "node 252: IF x <= 1.0015969276428223 (NaN: left) THEN node 253 ELSE node 254";
+  case 253: return "leaf 253: THEN force = 0.43289451003074647";
+  case 254: return "leaf 254: THEN force = 0.5533897678057352";
+  default: return (const char *)0;
+  }
 }
 
 /* The self-test's probes: each input as its IEEE bit pattern (NaN and inf need no library macro), and the tree
  * file's answer. */
 static const unsigned long long treegen_controller_probe_bits[31][TREEGEN_CONTROLLER_N_INPUTS] = {
-    {0x7ff8000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* x = NaN */
-    {0x7ff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* x = +inf */
-    {0xfff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* x = -inf */
-    {0x0000000000000000ULL, 0x7ff8000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* theta = NaN */
-    {0x0000000000000000ULL, 0x7ff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* theta = +inf */
-    {0x0000000000000000ULL, 0xfff0000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL}, /* theta = -inf */
-    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff8000000000000ULL, 0x0000000000000000ULL}, /* x_dot = NaN */
-    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff0000000000000ULL, 0x0000000000000000ULL}, /* x_dot = +inf */
-    {0x0000000000000000ULL, 0x0000000000000000ULL, 0xfff0000000000000ULL, 0x0000000000000000ULL}, /* x_dot = -inf */
-    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN */
-    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0x7ff0000000000000ULL}, /* theta_dot = +inf */
-    {0x0000000000000000ULL, 0x0000000000000000ULL, 0x0000000000000000ULL, 0xfff0000000000000ULL}, /* theta_dot = -inf */
-    {0x7ff8000000000000ULL, 0x7ff8000000000000ULL, 0x7ff8000000000000ULL, 0x7ff8000000000000ULL}, /* every input NaN */
-    {0x7ff0000000000000ULL, 0x7ff0000000000000ULL, 0x7ff0000000000000ULL, 0x7ff0000000000000ULL}, /* every input +inf */
-    {0xfff0000000000000ULL, 0xfff0000000000000ULL, 0xfff0000000000000ULL, 0xfff0000000000000ULL}, /* every input -inf */
-    {0x7ff8000000000000ULL, 0xbf8f2160a9e258ffULL, 0x3fe60d82d75a8a6eULL, 0x3fde3a58ff84323bULL}, /* x = NaN, where the missing sides decide */
-    {0x7ff8000000000000ULL, 0x3fa54d68c3e62f07ULL, 0x3ff67391a91179ccULL, 0x40110e8f3f164473ULL}, /* x = NaN, where the missing sides decide */
-    {0x7ff8000000000000ULL, 0xbfc2a3200e544223ULL, 0xbfe57658488a4502ULL, 0x3fc7d12121888e89ULL}, /* x = NaN, where the missing sides decide */
-    {0x7ff8000000000000ULL, 0xbf99c76ddfe58868ULL, 0xbff573886aa4ece3ULL, 0xc00a604dad416403ULL}, /* x = NaN, where the missing sides decide */
-    {0x3fd01e81d20f67e7ULL, 0x7ff8000000000000ULL, 0x3fe60d82d75a8a6eULL, 0x3fde3a58ff84323bULL}, /* theta = NaN, where the missing sides decide */
-    {0xbff12b360dd291d0ULL, 0x7ff8000000000000ULL, 0x3ff67391a91179ccULL, 0x40110e8f3f164473ULL}, /* theta = NaN, where the missing sides decide */
-    {0xbff68e3491094737ULL, 0x7ff8000000000000ULL, 0xbfe57658488a4502ULL, 0x3fc7d12121888e89ULL}, /* theta = NaN, where the missing sides decide */
-    {0xc012a1445de5f193ULL, 0x7ff8000000000000ULL, 0xbff573886aa4ece3ULL, 0xc00a604dad416403ULL}, /* theta = NaN, where the missing sides decide */
-    {0xbff68e3491094737ULL, 0xbfc2a3200e544223ULL, 0x7ff8000000000000ULL, 0x3fc7d12121888e89ULL}, /* x_dot = NaN, where the missing sides decide */
-    {0xc012a1445de5f193ULL, 0xbf99c76ddfe58868ULL, 0x7ff8000000000000ULL, 0xc00a604dad416403ULL}, /* x_dot = NaN, where the missing sides decide */
-    {0xbfebf9f9589b4406ULL, 0xbfc13a9a4be6ed6fULL, 0x7ff8000000000000ULL, 0xc001dcd66e7fdef9ULL}, /* x_dot = NaN, where the missing sides decide */
-    {0xbff9c2af8d325998ULL, 0x3fbfd14325c70d58ULL, 0x7ff8000000000000ULL, 0x3fd80dded21839fcULL}, /* x_dot = NaN, where the missing sides decide */
-    {0x3fd01e81d20f67e7ULL, 0xbf8f2160a9e258ffULL, 0x3fe60d82d75a8a6eULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN, where the missing sides decide */
-    {0xbff12b360dd291d0ULL, 0x3fa54d68c3e62f07ULL, 0x3ff67391a91179ccULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN, where the missing sides decide */
-    {0xbff68e3491094737ULL, 0xbfc2a3200e544223ULL, 0xbfe57658488a4502ULL, 0x7ff8000000000000ULL}, /* theta_dot = NaN, where the missing sides decide */
-    {0xc012a1445de5f193ULL, 0xbf99c76ddfe58868ULL, 0xbff573886aa4ece3ULL, 0x7ff8000000000000ULL} /* theta_dot = NaN, where the missing sides decide */
+  /* x = NaN */
+  {0x7ff8000000000000ULL, 0x0ULL, 0x0ULL, 0x0ULL},
+  /* x = +inf */
+  {0x7ff0000000000000ULL, 0x0ULL, 0x0ULL, 0x0ULL},
+  /* x = -inf */
+  {0xfff0000000000000ULL, 0x0ULL, 0x0ULL, 0x0ULL},
+  /* theta = NaN */
+  {0x0ULL, 0x7ff8000000000000ULL, 0x0ULL, 0x0ULL},
+  /* theta = +inf */
+  {0x0ULL, 0x7ff0000000000000ULL, 0x0ULL, 0x0ULL},
+  /* theta = -inf */
+  {0x0ULL, 0xfff0000000000000ULL, 0x0ULL, 0x0ULL},
+  /* x_dot = NaN */
+  {0x0ULL, 0x0ULL, 0x7ff8000000000000ULL, 0x0ULL},
+  /* x_dot = +inf */
+  {0x0ULL, 0x0ULL, 0x7ff0000000000000ULL, 0x0ULL},
+  /* x_dot = -inf */
+  {0x0ULL, 0x0ULL, 0xfff0000000000000ULL, 0x0ULL},
+  /* theta_dot = NaN */
+  {0x0ULL, 0x0ULL, 0x0ULL, 0x7ff8000000000000ULL},
+  /* theta_dot = +inf */
+  {0x0ULL, 0x0ULL, 0x0ULL, 0x7ff0000000000000ULL},
+  /* theta_dot = -inf */
+  {0x0ULL, 0x0ULL, 0x0ULL, 0xfff0000000000000ULL},
+  /* every input NaN */
+  {0x7ff8000000000000ULL, 0x7ff8000000000000ULL, 0x7ff8000000000000ULL, 0x7ff8000000000000ULL},
+  /* every input +inf */
+  {0x7ff0000000000000ULL, 0x7ff0000000000000ULL, 0x7ff0000000000000ULL, 0x7ff0000000000000ULL},
+  /* every input -inf */
+  {0xfff0000000000000ULL, 0xfff0000000000000ULL, 0xfff0000000000000ULL, 0xfff0000000000000ULL},
+  /* x = NaN, where the missing sides decide */
+  {0x7ff8000000000000ULL, 0xbf8f2160a9e258ffULL, 0x3fe60d82d75a8a6eULL, 0x3fde3a58ff84323bULL},
+  {0x7ff8000000000000ULL, 0x3fa54d68c3e62f07ULL, 0x3ff67391a91179ccULL, 0x40110e8f3f164473ULL},
+  {0x7ff8000000000000ULL, 0xbfc2a3200e544223ULL, 0xbfe57658488a4502ULL, 0x3fc7d12121888e89ULL},
+  {0x7ff8000000000000ULL, 0xbf99c76ddfe58868ULL, 0xbff573886aa4ece3ULL, 0xc00a604dad416403ULL},
+  /* theta = NaN, where the missing sides decide */
+  {0x3fd01e81d20f67e7ULL, 0x7ff8000000000000ULL, 0x3fe60d82d75a8a6eULL, 0x3fde3a58ff84323bULL},
+  {0xbff12b360dd291d0ULL, 0x7ff8000000000000ULL, 0x3ff67391a91179ccULL, 0x40110e8f3f164473ULL},
+  {0xbff68e3491094737ULL, 0x7ff8000000000000ULL, 0xbfe57658488a4502ULL, 0x3fc7d12121888e89ULL},
+  {0xc012a1445de5f193ULL, 0x7ff8000000000000ULL, 0xbff573886aa4ece3ULL, 0xc00a604dad416403ULL},
+  /* x_dot = NaN, where the missing sides decide */
+  {0xbff68e3491094737ULL, 0xbfc2a3200e544223ULL, 0x7ff8000000000000ULL, 0x3fc7d12121888e89ULL},
+  {0xc012a1445de5f193ULL, 0xbf99c76ddfe58868ULL, 0x7ff8000000000000ULL, 0xc00a604dad416403ULL},
+  {0xbfebf9f9589b4406ULL, 0xbfc13a9a4be6ed6fULL, 0x7ff8000000000000ULL, 0xc001dcd66e7fdef9ULL},
+  {0xbff9c2af8d325998ULL, 0x3fbfd14325c70d58ULL, 0x7ff8000000000000ULL, 0x3fd80dded21839fcULL},
+  /* theta_dot = NaN, where the missing sides decide */
+  {0x3fd01e81d20f67e7ULL, 0xbf8f2160a9e258ffULL, 0x3fe60d82d75a8a6eULL, 0x7ff8000000000000ULL},
+  {0xbff12b360dd291d0ULL, 0x3fa54d68c3e62f07ULL, 0x3ff67391a91179ccULL, 0x7ff8000000000000ULL},
+  {0xbff68e3491094737ULL, 0xbfc2a3200e544223ULL, 0xbfe57658488a4502ULL, 0x7ff8000000000000ULL},
+  {0xc012a1445de5f193ULL, 0xbf99c76ddfe58868ULL, 0xbff573886aa4ece3ULL, 0x7ff8000000000000ULL}
 };
 
 static const double treegen_controller_probe_answers[31] = {
-    -0.6554586216638382,
-    -2.9764036899280857,
-    1.9553548662286055,
-    -0.6554586216638382,
-    2.1242251614365637,
-    -2.6611509641069313,
-    -0.6554586216638382,
-    -0.6554586216638382,
-    -0.6554586216638382,
-    -0.6554586216638382,
-    2.1242251614365637,
-    -0.6554586216638382,
-    -0.6554586216638382,
-    0.5533897678057352,
-    0.9339825361967087,
-    0.21676867593761745,
-    2.1242251614365637,
-    -2.6611509641069313,
-    -1.6908070135586195,
-    -2.1902444427077836,
-    1.9553548662286055,
-    1.9553548662286055,
-    1.9553548662286055,
-    0.9339825361967087,
-    -0.08862375606344465,
-    0.9339825361967087,
-    1.7400059236903784,
-    -2.1902444427077836,
-    0.3796246088799331,
-    1.6718488136927288,
-    -0.08862375606344465
+  -0.6554586216638382,
+  -2.9764036899280857,
+  1.9553548662286055,
+  -0.6554586216638382,
+  2.1242251614365637,
+  -2.6611509641069313,
+  -0.6554586216638382,
+  -0.6554586216638382,
+  -0.6554586216638382,
+  -0.6554586216638382,
+  2.1242251614365637,
+  -0.6554586216638382,
+  -0.6554586216638382,
+  0.5533897678057352,
+  0.9339825361967087,
+  0.21676867593761745,
+  2.1242251614365637,
+  -2.6611509641069313,
+  -1.6908070135586195,
+  -2.1902444427077836,
+  1.9553548662286055,
+  1.9553548662286055,
+  1.9553548662286055,
+  0.9339825361967087,
+  -0.08862375606344465,
+  0.9339825361967087,
+  1.7400059236903784,
+  -2.1902444427077836,
+  0.3796246088799331,
+  1.6718488136927288,
+  -0.08862375606344465
 };
 
 /* sizeof(double) must be 8 for the bit patterns above: a negative array size stops the build otherwise. */
@@ -1200,24 +1219,24 @@ typedef char treegen_controller_double_is_64_bits[sizeof(double) == sizeof(unsig
 
 int treegen_controller_self_test(void)
 {
-    int failed = 0;
-    int i, j;
-    for (i = 0; i < 31; i++) {
-        double obs[TREEGEN_CONTROLLER_N_INPUTS];
-        double got;
-        for (j = 0; j < TREEGEN_CONTROLLER_N_INPUTS; j++) {
-            /* volatile: read at run time, so the probe runs the code real inputs run, not a constant fold */
-            volatile union {
-                unsigned long long bits;
-                double value;
-            } probe;
-            probe.bits = treegen_controller_probe_bits[i][j];
-            obs[j] = probe.value;
-        }
-        got = treegen_controller_act(obs);
-        if (!(got <= treegen_controller_probe_answers[i] && got >= treegen_controller_probe_answers[i])) {
-            failed++; /* a different answer, or NaN */
-        }
+  int failed = 0;
+  int i, j;
+  for (i = 0; i < 31; i++) {
+    double obs[TREEGEN_CONTROLLER_N_INPUTS];
+    double got;
+    for (j = 0; j < TREEGEN_CONTROLLER_N_INPUTS; j++) {
+      /* volatile: read at run time, so the probe runs the code real inputs run, not a constant fold */
+      volatile union {
+        unsigned long long bits;
+        double value;
+      } probe;
+      probe.bits = treegen_controller_probe_bits[i][j];
+      obs[j] = probe.value;
     }
-    return failed;
+    got = treegen_controller_act(obs);
+    if (!(got <= treegen_controller_probe_answers[i] && got >= treegen_controller_probe_answers[i])) {
+      failed++; /* a different answer, or NaN */
+    }
+  }
+  return failed;
 }

@@ -1,6 +1,7 @@
-"""The one policy for what may reach emitted code: how a number is printed and which names are safe.
+"""The one policy for what may reach emitted code: how a number is printed, which names are safe, how code is indented.
 
-Every number in every exported file goes through `number`; every name through `identifier`.
+Every number in every exported file goes through `number`; every name through `identifier`; every IEEE bit
+pattern through `bits_literal`; nested code is indented by INDENT[language] per level.
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ from __future__ import annotations
 import keyword
 import math
 import re
+import struct
 
 from treegen.errors import TreegenError
 
@@ -33,6 +35,10 @@ GENERATED_NAMES = frozenset("""
 # Macros of <float.h> (which the C includes) and the FMI namespace: a local of that name would be replaced.
 RESERVED_PREFIXES = ("FLT_", "DBL_", "LDBL_", "DECIMAL_DIG", "fmi2", "FMI2", "MODEL_")
 
+# One nesting level: PEP 8's four spaces in Python; two in C, where a depth-13 if-chain would otherwise be
+# more indentation than code.
+INDENT = {"py": "    ", "c": "  "}
+
 
 def number(x: float) -> str:
     """The exact text of a float64 for Python, C99 and XML: the shortest repr that reads back to the same bits.
@@ -45,6 +51,11 @@ def number(x: float) -> str:
     text = repr(v)  # Python's repr is the shortest round-trip form and always holds '.' or 'e'
     assert float(text) == v and ("." in text or "e" in text)
     return text
+
+
+def bits_literal(x: float) -> str:
+    """A float64's IEEE bit pattern as a C99 unsigned long long literal (NaN and inf need no library macro)."""
+    return f"0x{struct.unpack('<Q', struct.pack('<d', float(x)))[0]:x}ULL"
 
 
 def identifier(name: str, where: str, reserved_prefixes: tuple[str, ...] = ()) -> str:

@@ -19,22 +19,27 @@ show only when a law's bias is -0.0 and its answer is zero, and -0.0 == 0.0 in e
 from __future__ import annotations
 
 import math
-import struct
 from fractions import Fraction
 
 import numpy as np
 
 from treegen import __version__
 from treegen.errors import TreegenError
-from treegen.export.formatting import identifier, number
+from treegen.export import COMMENTS, DEFAULT_COMMENTS
+from treegen.export.formatting import bits_literal, identifier, number
 from treegen.tree import Node, Tree, clip_action, float32_le_bound
 
 PROBE_POOL = 4096  # deterministic states the self-test's probes are picked from
 PROBES_PER_KIND = 8
 
 
-def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
-    """The context dict for one tree exported under `name` (module name, C prefix, modelIdentifier)."""
+def lower(tree: Tree, name: str, source: str = "tree file", comments: str = DEFAULT_COMMENTS) -> dict:
+    """The context dict for one tree exported under `name` (module name, C prefix, modelIdentifier).
+
+    comments "rules": every node and leaf states its rule beside the code, and the C gains <name>_rule(node);
+    "minimal": the code alone (the rules are in the tree file, `treegen report` and explain / the path function)."""
+    if comments not in COMMENTS:
+        raise TreegenError(f"unknown comments level {comments!r} (--comments); choose one of {', '.join(COMMENTS)}")
     identifier(name, "export name (--name)")
     macros = (name.upper() + "_",)  # the header's macros: <NAME>_N_INPUTS, ...
     inputs = [identifier(n, f"{source}: field 'inputs[{i}]'", macros) for i, n in enumerate(tree.inputs)]
@@ -71,6 +76,7 @@ def lower(tree: Tree, name: str, source: str = "tree file") -> dict:
                           "left": nd.left, "right": nd.right, "samples": nd.samples})
     return {
         "name": name,
+        "rules": comments == "rules",
         "name_upper": name.upper(),
         "tree_sha256": tree.sha256,
         "treegen_version": __version__,
@@ -122,7 +128,7 @@ def probes(tree: Tree) -> list[dict]:
     for r in _fused_law_rows(tree, pool)[:PROBES_PER_KIND]:
         add(pool[r], "a law that a fused multiply-add would change")
     answers = tree.predict(np.array(rows))
-    return [{"bits": [f"0x{struct.unpack('<Q', struct.pack('<d', float(v)))[0]:016x}ULL" for v in row],
+    return [{"bits": [bits_literal(v) for v in row],
              "answer": number(a), "what": label} for row, a, label in zip(rows, answers, what)]
 
 

@@ -1,6 +1,10 @@
-"""Regenerate generated/ from generated/tree.json: the default controller in every format.
+"""Regenerate generated/ from generated/tree.json: the controller in every format, each rule beside its code.
 
     python -m treegen.export.regenerate [--dir generated]
+
+generated/ doubles as documentation, so it is exported with `--comments rules` (every node and leaf states its
+rule beside the code, and the C has <name>_rule); `treegen export` defaults to `--comments minimal`, the same code
+without them.
 
 writes <dir>/py/treegen_controller.py, <dir>/c/treegen_controller.{c,h}, <dir>/fmu/treegen_controller.fmu (FMI 2.0),
 <dir>/fmu3/treegen_controller.fmu (FMI 3.0).
@@ -17,6 +21,7 @@ from treegen.export import DEFAULT_NAME, FORMATS, export
 from treegen.tree import TreeFileError
 
 GENERATED = Path(__file__).resolve().parents[2] / "generated"
+COMMENTS = "rules"  # generated/ is read as documentation
 
 
 def regenerate(directory: Path = GENERATED, name: str = DEFAULT_NAME) -> list[Path]:
@@ -24,7 +29,7 @@ def regenerate(directory: Path = GENERATED, name: str = DEFAULT_NAME) -> list[Pa
     directory = Path(directory)
     written = []
     for fmt in FORMATS:
-        written += export(directory / "tree.json", fmt, directory / fmt, name=name)
+        written += export(directory / "tree.json", fmt, directory / fmt, name=name, comments=COMMENTS)
     return written
 
 
