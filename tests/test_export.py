@@ -198,6 +198,53 @@ def _compile_object(c_file, tmp_path, flags):
 @pytest.mark.parametrize("level", ["-O0", "-O2", "-O3"])
 def test_c_export_compiles_clean_with_every_warning(tmp_path, level):
     _compile_object(GENERATED / "c" / "treegen_controller.c", tmp_path, STRICT + EXTRA_WARNINGS + [level])
+    minimal = next(p for p in export(GENERATED / "tree.json", "c", tmp_path / "minimal") if p.suffix == ".c")
+    _compile_object(minimal, tmp_path, STRICT + EXTRA_WARNINGS + [level])
+
+
+# --- comment levels: minimal (the default) and rules (generated/) -------------------------------------------------
+@pytest.fixture(scope="module")
+def minimal_exports(tmp_path_factory):
+    out = tmp_path_factory.mktemp("minimal")
+    return {fmt: next(p for p in export(GENERATED / "tree.json", fmt, out / fmt) if p.suffix == f".{fmt}")
+            for fmt in ("py", "c")}
+
+
+@pytest.mark.parametrize("fmt", ["py", "c"])
+def test_minimal_comments_leave_the_code_and_drop_the_rules(minimal_exports, fmt):
+    """Without its comments the minimal export is line for line the rules export, less C's <name>_rule."""
+    minimal = minimal_exports[fmt].read_text()
+    rules = (GENERATED / fmt / minimal_exports[fmt].name).read_text()
+    mark = "#" if fmt == "py" else "/*"
+    assert f"{mark} node 0:" in rules and f"{mark} node " not in minimal and f"{mark} leaf " not in minimal
+    if fmt == "c":
+        assert "treegen_controller_rule(" in rules and "_rule(" not in minimal
+        rules = rules[:rules.index("const char *treegen_controller_rule")] + rules[rules.index("/* The self-test's"):]
+    strip = (lambda line: line.split("  # node ")[0].split("  # leaf ")[0]) if fmt == "py" else \
+        (lambda line: line.split(" /* node ")[0].split(" /* leaf ")[0])
+    code = [strip(line) for line in rules.splitlines() if not line.startswith((" *", "/*", "#"))]
+    assert code == [line for line in minimal.splitlines() if not line.startswith((" *", "/*", "#"))]
+
+
+@pytest.mark.parametrize("fmt", ["py", "c"])
+def test_minimal_exports_are_proved_equal_to_the_tree(minimal_exports, fmt):
+    """Both functions of the default export, act and the path function, are translation-validated."""
+    from treegen.verification.pathcheck import validate_path_function
+    from treegen.verification.translation import validate_translation
+
+    if fmt == "c":
+        c_compiler()
+    tree = tree_mod.load(GENERATED / "tree.json")
+    assert validate_translation(tree, minimal_exports[fmt], fmt)["verdict"] == "proved"
+    assert validate_path_function(tree, minimal_exports[fmt], fmt)["verdict"] == "proved"
+
+
+def test_an_unknown_comments_level_is_refused_before_anything_is_written(tmp_path, capsys):
+    with pytest.raises(TreegenError, match="comments"):
+        export(SAMPLE_TREE, "c", tmp_path / "out", comments="verbose")
+    assert not (tmp_path / "out").exists()
+    assert cli_main(["export", str(SAMPLE_TREE), "--format", "c", "--out", str(tmp_path / "o"), "--comments", "rules"]) == 0
+    assert "treegen_controller_rule(" in (tmp_path / "o" / "treegen_controller.h").read_text()
 
 
 def test_c_export_calls_nothing_and_holds_no_state(tmp_path):

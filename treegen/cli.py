@@ -418,13 +418,17 @@ def _add_export(sub) -> None:
     p.add_argument("--out", type=Path, required=True,
                    help="folder for the files (a folder treegen owns; other formats exported there are kept)")
     p.add_argument("--name", default="treegen_controller", help="module name / C prefix / FMU modelIdentifier")
+    p.add_argument("--comments", choices=("minimal", "rules"), default="minimal",
+                   help="minimal (default): the code alone; rules: each node's and leaf's rule beside its code, plus "
+                        "<name>_rule(node) in C (generated/ is exported this way)")
     p.set_defaults(func=_run_export)
 
 
 def _run_export(a) -> int:
     from treegen.stages import ExportConfig, export
 
-    for path in export(ExportConfig(tree=a.tree, format=a.format, out=a.out, name=a.name), log=_progress).paths:
+    cfg = ExportConfig(tree=a.tree, format=a.format, out=a.out, name=a.name, comments=a.comments)
+    for path in export(cfg, log=_progress).paths:
         print(path)
     return 0
 

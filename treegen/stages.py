@@ -223,6 +223,7 @@ class ExportConfig:
     format: str  # py | c | fmu | fmu3
     out: Path
     name: str = "treegen_controller"
+    comments: str = "minimal"  # minimal | rules (each rule beside its code, and C's <name>_rule)
 
 
 @dataclass
@@ -236,8 +237,9 @@ LARGE_TREE_NODES = 5_000  # above this many nodes the FMU's compile takes long e
 def export(cfg: ExportConfig, log=None) -> ExportResult:
     """Render (and for an FMU compile) from the tree file alone; the format's files land in out as one set."""
     from treegen import tree as tree_mod
-    from treegen.export import export as export_files
+    from treegen.export import check_options, export as export_files
 
+    check_options(cfg.format, cfg.comments)
     tree = tree_mod.load(cfg.tree)
     outputs.check_folder(cfg.out)
     if log and cfg.format in ("fmu", "fmu3") and len(tree.nodes) > LARGE_TREE_NODES:
@@ -245,7 +247,7 @@ def export(cfg: ExportConfig, log=None) -> ExportResult:
 
         log(f"export: compiling the FMU binary for a {len(tree.nodes)}-node tree (stopped after "
             f"{toolchain.timeout_s():g} s; TREEGEN_CC_TIMEOUT sets the limit)")
-    return ExportResult(export_files(cfg.tree, cfg.format, cfg.out, name=cfg.name))
+    return ExportResult(export_files(cfg.tree, cfg.format, cfg.out, name=cfg.name, comments=cfg.comments))
 
 
 # --- verify ----------------------------------------------------------------------------------------------------
