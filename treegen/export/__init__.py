@@ -37,6 +37,11 @@ def check_options(fmt: str, comments: str = DEFAULT_COMMENTS) -> None:
     """A TreegenError for an unknown format or comments level."""
     if fmt not in FORMATS:
         raise TreegenError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    check_comments(comments)
+
+
+def check_comments(comments: str) -> None:
+    """A TreegenError for an unknown comments level."""
     if comments not in COMMENTS:
         raise TreegenError(f"unknown comments level {comments!r} (--comments); choose one of {', '.join(COMMENTS)}")
 

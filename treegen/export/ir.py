@@ -25,7 +25,7 @@ import numpy as np
 
 from treegen import __version__
 from treegen.errors import TreegenError
-from treegen.export import COMMENTS, DEFAULT_COMMENTS
+from treegen.export import DEFAULT_COMMENTS, check_comments
 from treegen.export.formatting import bits_literal, identifier, number
 from treegen.tree import Node, Tree, clip_action, float32_le_bound
 
@@ -38,8 +38,7 @@ def lower(tree: Tree, name: str, source: str = "tree file", comments: str = DEFA
 
     comments "rules": every node and leaf states its rule beside the code, and the C gains <name>_rule(node);
     "minimal": the code alone (the rules are in the tree file, `treegen report` and explain / the path function)."""
-    if comments not in COMMENTS:
-        raise TreegenError(f"unknown comments level {comments!r} (--comments); choose one of {', '.join(COMMENTS)}")
+    check_comments(comments)
     identifier(name, "export name (--name)")
     macros = (name.upper() + "_",)  # the header's macros: <NAME>_N_INPUTS, ...
     inputs = [identifier(n, f"{source}: field 'inputs[{i}]'", macros) for i, n in enumerate(tree.inputs)]
