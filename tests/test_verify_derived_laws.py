@@ -235,3 +235,23 @@ def test_the_rlimit_budget_grows_with_the_tree_and_ends_a_query_as_unknown_budge
     assert out.queries[0]["rlimit_budget"] == 1000 and out.queries[0]["limit"] == "rlimit"
     full = decide(problem, z3.Context())
     assert full.verdict == "refuted" and full.queries[0]["rlimit_budget"] == rlimit_budget(problem.size())
+
+
+def test_output_bounds_are_decided_leaf_by_leaf():
+    from treegen.verification.properties import BoundsProblem
+
+    t = derived_law_tree()
+    whole = Box({}, nonfinite=True)
+    own = BoundsProblem(t, whole, -3.0, 3.0)
+    assert own.bad_leaves == [] and "7 constant outputs" in own.method and "2 law values" in own.method
+    assert decide(own, z3.Context()).verdict == "proved"
+    # narrower bounds: the constant leaf -1.5 is outside [-1, 3] as a fact of the file, and the laws' clips no longer
+    # keep them inside [-1, 1]: those leaves go to Z3 and each is refuted with a state that really reaches them
+    narrow = BoundsProblem(t, whole, -1.0, 3.0)
+    leaf_of = {nd.id: nd.origin for nd in lower_tree(t).nodes}
+    assert {leaf_of[k] for k in narrow.bad_leaves} == {2, 3, 4}
+    out = decide(narrow, z3.Context())
+    assert out.verdict == "refuted" and not -1.0 <= t.predict([out.state])[0] <= 3.0
+    box = Box({"x": (-0.1, 0.1), "theta": (0.05, 0.2), "x_dot": (-0.1, 0.1), "theta_dot": (0.0, 1.0)})
+    out = decide(BoundsProblem(t, box, -3.0, 2.0), z3.Context())  # leaf 2's law passes 2 in this box
+    assert out.verdict == "refuted" and t.predict([out.state])[0] > 2.0

@@ -120,9 +120,10 @@ class BoundsProblem(LeafProblem):
         self.bad_leaves = [nd.id for nd in leaves if (nd.output >= 0 and not self._clipped(program, nd))
                            or (nd.output < 0 and self.bad_value(nd.value))]
         constants = sum(nd.output < 0 for nd in leaves)
-        self.method = (f"per leaf: {constants} constant leaves checked against [{low!r}, {high!r}] in the file, "
-                       f"{len(leaves) - constants} law leaves bounded by their clip tests, "
-                       f"{len(self.bad_leaves)} leaves left to the query")
+        self.method = (f"per leaf of the lowered program: {constants} constant outputs (constant leaves, and the "
+                       f"laws' clip and NaN ends) checked against [{low!r}, {high!r}] in the file, "
+                       f"{len(leaves) - constants} law values bounded by their clip tests, "
+                       f"{len(self.bad_leaves)} left to the query")
 
     def _clipped(self, program: Program, leaf) -> bool:
         """The tests on the leaf's own output feature along its path keep that value non-NaN and in [low, high]."""
