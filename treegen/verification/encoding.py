@@ -330,7 +330,15 @@ class Domain:
 
     def split_at(self, feature: Feature, y: float, missing_left: bool, strict: bool = False):
         """(goes-left, goes-right) for the float64 test: left iff v <= y (v < y when strict), or v is NaN and
-        missing_left. A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish."""
+        missing_left. A test the box decides (value_range) is a Python bool, so the paths it cuts off vanish.
+        Built once per domain: two programs that share a test (a tree and the code exported from it) share its terms."""
+        key = (feature_key(feature), y, missing_left, strict)
+        cache = self.__dict__.setdefault("_split_terms", {})
+        if key not in cache:
+            cache[key] = self._split_at(feature, y, missing_left, strict)
+        return cache[key]
+
+    def _split_at(self, feature, y: float, missing_left: bool, strict: bool = False):
         if math.isinf(y):  # the tests an isNaN or isInf check reads as: exact in every mode
             f = self.feature(feature)
             if y > 0:
