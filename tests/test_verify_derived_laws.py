@@ -255,3 +255,17 @@ def test_output_bounds_are_decided_leaf_by_leaf():
     box = Box({"x": (-0.1, 0.1), "theta": (0.05, 0.2), "x_dot": (-0.1, 0.1), "theta_dot": (0.0, 1.0)})
     out = decide(BoundsProblem(t, box, -3.0, 2.0), z3.Context())  # leaf 2's law passes 2 in this box
     assert out.verdict == "refuted" and t.predict([out.state])[0] > 2.0
+
+
+def test_a_static_local_in_an_inlined_c_function_is_refused(exported, tmp_path):
+    from treegen.errors import TreegenError
+
+    c_compiler()
+    text = (exported / "gen" / "c" / "treegen_controller.c").read_text()
+    old = "static double clip(double law, double nan_value)\n{\n"
+    assert text.count(old) == 1
+    odd = tmp_path / "treegen_controller.c"
+    odd.write_text(text.replace(old, old + "    static double calls = 0.0;\n    calls = calls + 1.0;\n"))
+    (tmp_path / "treegen_controller.h").write_bytes((exported / "gen" / "c" / "treegen_controller.h").read_bytes())
+    with pytest.raises(TreegenError, match="static local"):
+        validate_translation(tree_mod.load(exported / "tree.json"), odd, "c")

@@ -66,6 +66,9 @@ def validate_translation(tree, path, language: str, budget_s: float | None = DEF
     inputs = [z3.FP(f"in_{i}_{name}", F64) for i, name in enumerate(t.inputs)]
     assumptions = ["float64 inputs and IEEE 754 binary64 arithmetic, round to nearest even, one rounding per operation",
                    "outputs compared as numbers (-0.0 equals +0.0)"]
+    if lang == "py":
+        assumptions.append("Python: the module's names bound once to a number (ACTION_LOW, say) are not rebound at "
+                           "run time, and its functions are not replaced")
     term = python_act_term(path, inputs) if lang == "py" else c_act_term(path, inputs, assumptions)
     program = lift(term, inputs, t.inputs, str(path))
     function = "act" if lang == "py" else "<prefix>_act"
@@ -684,6 +687,8 @@ def _c_stmt(s, env, where):
     if isinstance(s, c_ast.Decl):
         if _type_names(s.type) != ["double"] or s.init is None:
             raise Unsupported(f"{at}: only initialised double locals are in the emitted subset ({s.name})")
+        if s.storage:  # a static local keeps its value from call to call: act would not be a function of obs
+            raise Unsupported(f"{at}: a {' '.join(s.storage)} local ({s.name}) is outside the emitted subset")
         env[s.name] = _c_value(s.init, env, at)
         return None
     if isinstance(s, c_ast.Assignment) and s.op == "=" and isinstance(s.lvalue, c_ast.ID) \
