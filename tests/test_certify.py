@@ -26,7 +26,7 @@ from treegen.linear_model import FRAME_SKIP, MujocoPlant
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "certify"
 FAST = DATA / "fast.toml"
-DEFAULT_TREE = ROOT / "generated" / "tree.json"
+ROUND1_TREE = ROOT / "tests" / "data" / "round1_tree.json"  # round 1's default: 128 constant leaves
 AFFINE = DATA / "affine-lqr.json"
 
 
@@ -56,12 +56,12 @@ def test_lqr_law_certified_invariant_holding_the_reset_box_and_not_falsified(tmp
     assert saved["plant"]["provenance"]["integrator"] == "RK4"
 
 
-def test_default_tree_invariant_refuted_by_a_replayed_counterexample():
-    report = run_certify(CertifyConfig(spec=FAST, tree=DEFAULT_TREE), emit=lambda s: None)
+def test_round1_tree_invariant_refuted_by_a_replayed_counterexample():
+    report = run_certify(CertifyConfig(spec=FAST, tree=ROUND1_TREE), emit=lambda s: None)
     inv = _cert(report, "invariant-ellipsoid")
     assert inv["verdict"] == "refuted" and not inv["certified"]
     cex = inv["counterexample"]
-    t = tree_mod.load(DEFAULT_TREE)
+    t = tree_mod.load(ROUND1_TREE)
     x = np.array(cex["state"])
     assert cex["state_gauge"] <= 1.0 and cex["linear_successor_gauge"] > 1.0
     assert t.predict(x[None, :])[0] == cex["force"]
@@ -97,7 +97,7 @@ def test_affine_leaf_tree_certified_with_the_kick(tmp_path):
 
 def test_pieces_cover_every_leaf_and_reproduce_the_force():
     rng = np.random.default_rng(0)
-    for path in (DEFAULT_TREE, AFFINE):
+    for path in (ROUND1_TREE, AFFINE):
         t = tree_mod.load(path)
         pieces = tree_pieces(t)
         X = rng.uniform([-1, -0.2, -2, -3], [1, 0.2, 2, 3], size=(3000, 4))
@@ -111,7 +111,7 @@ def test_pieces_cover_every_leaf_and_reproduce_the_force():
 
 def test_pieces_cover_states_on_the_float32_split_bounds():
     """A state whose feature lands exactly on float32_le_bound(t), or one float64 step past it, is in its leaf's piece."""
-    t = tree_mod.load(DEFAULT_TREE)
+    t = tree_mod.load(ROUND1_TREE)
     pieces = tree_pieces(t)
     rng = np.random.default_rng(5)
     checked = 0
@@ -190,7 +190,7 @@ def test_bad_spec_is_one_line_exit_2(tmp_path, capsys, text, needle):
 
 
 def test_tree_with_other_inputs_is_refused(tmp_path, capsys):
-    t = tree_mod.load(DEFAULT_TREE)
+    t = tree_mod.load(ROUND1_TREE)
     d = t.to_dict()
     d["inputs"] = ["a", "b", "c", "d"]
     for f in d["features"]:

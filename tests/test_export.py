@@ -146,8 +146,10 @@ def test_headers_name_the_tree_hash_and_version(member):
 
 
 def test_comments_read_as_if_then_rules():
-    text = (GENERATED / "py" / "treegen_controller.py").read_text()
-    tree = tree_mod.load(GENERATED / "tree.json")
+    from test_export_support import round1_export  # constant leaves: the rule is the value
+
+    text = (round1_export() / "py" / "treegen_controller.py").read_text()
+    tree = tree_mod.load(round1_export() / "tree.json")
     root = tree.nodes[0]
     name = tree.features[root.feature].name
     assert f"# node 0: IF {name} <= {root.threshold!r}" in text
@@ -268,7 +270,7 @@ def test_c_export_calls_nothing_and_holds_no_state(tmp_path):
             calls[self.current].add(node.name.name)
 
     Calls().visit(c_parser.CParser().parse(pre))
-    assert calls["treegen_controller_act"] <= {"rounded"}
+    assert calls["treegen_controller_act"] <= {"rounded", "clip"}  # clip: the affine leaves' bounds
     assert calls["treegen_controller_self_test"] == {"treegen_controller_act"}
     assert all(callees <= set(calls) for callees in calls.values()), calls
     leaves = {f for f, callees in calls.items() if not callees}

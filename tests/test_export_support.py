@@ -19,6 +19,29 @@ from treegen import tree as tree_mod
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_TREE = ROOT / "tests" / "data" / "sample_tree.json"
 GENERATED = ROOT / "generated"
+ROUND1_TREE = ROOT / "tests" / "data" / "round1_tree.json"  # round 1's default: 128 constant leaves, depth 7
+
+
+def round1_export() -> Path:
+    """The round-1 default tree exported as generated/ is (py and c, rule comments), once per process.
+
+    The translation mutants need a deep constant-leaf tree over a derived feature; generated/ now holds 4 affine leaves.
+    """
+    global _ROUND1_DIR
+    if _ROUND1_DIR is None:
+        import tempfile
+
+        from treegen.export import DEFAULT_NAME, export
+
+        out = Path(tempfile.mkdtemp(prefix="treegen-round1-"))
+        shutil.copy(ROUND1_TREE, out / "tree.json")
+        for fmt in ("py", "c"):
+            export(out / "tree.json", fmt, out / fmt, name=DEFAULT_NAME, comments="rules")
+        _ROUND1_DIR = out
+    return _ROUND1_DIR
+
+
+_ROUND1_DIR: Path | None = None
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 EXTRA_WARNINGS = ["-Wshadow", "-Wconversion", "-Wstrict-prototypes", "-Wmissing-prototypes", "-Wfloat-equal",
                   "-Wdouble-promotion", "-Wcast-qual", "-Wundef"]

@@ -1,5 +1,5 @@
-"""Translation validation: Z3 proves the committed generated/ sources equal generated/tree.json, and refutes
-hand-broken copies with a counterexample the tree module and the broken code really disagree on."""
+"""Translation validation: Z3 proves the round-1 default tree's rule-commented exports (as generated/ held them) equal
+to the tree, and refutes hand-broken copies with a counterexample the tree module and the broken code really disagree on."""
 
 from __future__ import annotations
 
@@ -9,14 +9,15 @@ import shutil
 import numpy as np
 import pytest
 
-from test_export_support import GENERATED, STRICT, CBatch, c_compiler, load_python
+from test_export_support import STRICT, CBatch, c_compiler, load_python, round1_export
 from treegen import tree as tree_mod
 from treegen.errors import TreegenError
 from treegen.verification.translation import validate_translation
 
-TREE = GENERATED / "tree.json"
-PY = GENERATED / "py" / "treegen_controller.py"
-C = GENERATED / "c" / "treegen_controller.c"
+ROUND1 = round1_export()
+TREE = ROUND1 / "tree.json"
+PY = ROUND1 / "py" / "treegen_controller.py"
+C = ROUND1 / "c" / "treegen_controller.c"
 
 
 @pytest.fixture(scope="module")

@@ -74,7 +74,8 @@ def test_default_spec_holds_on_the_default_tree(tmp_path, capsys):
     assert len(thresholds) == 2
     for p in thresholds:
         assert p["threshold"]["certificate"] == "proved" and isinstance(p["threshold"]["certified"], float)
-        assert p["threshold"]["witness"]["replay"]["tree"]["reproduces"]
+        if p["threshold"]["witness"] is not None:  # a law leaf's threshold may have no witness state
+            assert p["threshold"]["witness"]["replay"]["tree"]["reproduces"]
     assert all(p["verdict"] == "proved" for p in props.values() if p["kind"] == "equivalence")
     for p in props.values():  # every refutation carries an exact counterexample that replayed
         if p["verdict"] == "refuted":
@@ -297,7 +298,7 @@ def test_an_equivalence_with_a_missing_tree_file_fails_before_any_query(tmp_path
 
 
 # --- vacuous results, non-finite claims, boxes outside the plant, the time budget --------------------------------
-GENERATED_TREE = Path(__file__).resolve().parent.parent / "generated" / "tree.json"
+GENERATED_TREE = Path(__file__).resolve().parent / "data" / "round1_tree.json"  # constant leaves: no leaf reaches 2.99
 OPERATING = 'box = { x = [-0.15, 0.15], theta = [-0.2, 0.2], x_dot = [-0.2, 0.2], theta_dot = [-2.0, 2.0] }'
 
 
