@@ -33,7 +33,10 @@ def round1_export() -> Path:
 
         from treegen.export import DEFAULT_NAME, export
 
+        import atexit
+
         out = Path(tempfile.mkdtemp(prefix="treegen-round1-"))
+        atexit.register(shutil.rmtree, out, True)
         shutil.copy(ROUND1_TREE, out / "tree.json")
         for fmt in ("py", "c"):
             export(out / "tree.json", fmt, out / fmt, name=DEFAULT_NAME, comments="rules")

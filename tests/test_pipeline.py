@@ -59,14 +59,28 @@ def test_the_stages_run_in_order_on_each_others_results(tmp_path, fake_stages):
     assert r.failed is None and [c[0] for c in calls] == ["distill", "verify", "cosim", "report"]
     out = tmp_path / "out"
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [outputs.MARKER, "tree.json", "metrics.json", "export", "verify.json", "cosim.json", "report"])
+        [outputs.MARKER, "teacher", "tree.json", "metrics.json", "export", "verify.json", "cosim.json", "report"])
+    assert json.loads((out / "teacher" / "teacher.json").read_text())["kind"] == "lqr"  # the designed oracle
+    work = calls[0][1].out  # the hidden sibling the set is built in
+    assert calls[1][1].teacher == work / "teacher" and calls[3][1].teacher == work / "teacher"  # verify, report
     fmu = calls[2][1].fmu
     assert fmu.name == "treegen_controller.fmu" and fmu.parent.name == "export"  # the export's own result
     assert calls[0][1].episodes == 3 and calls[3][1].verify_report.name == "verify.json"
-    assert [t.name for t in r.timings] == ["distill", "export py", "export c", "export fmu", "verify", "cosim",
+    assert [t.name for t in r.timings] == ["teacher lqr", "distill", "export py", "export c", "export fmu", "verify", "cosim",
                                           "report"]
     marker = json.loads((out / outputs.MARKER).read_text())
     assert marker["entries"] == sorted(p.name for p in out.iterdir() if p.name != outputs.MARKER)
+
+
+def test_the_td3_oracle_and_a_teacher_folder_are_used_as_given(tmp_path, fake_stages):
+    from treegen import resources
+
+    calls, _ = fake_stages
+    pipeline.run_pipeline(pipeline.PipelineConfig(out=tmp_path / "a", oracle="td3"), log=lambda m: None)
+    assert calls[0][1].teacher == resources.SHIPPED_TEACHER and not (tmp_path / "a" / "teacher").exists()
+    with pytest.raises(TreegenError, match="--oracle 'dqn'"):
+        pipeline.run_pipeline(pipeline.PipelineConfig(out=tmp_path / "b", oracle="dqn"), log=lambda m: None)
+    assert not (tmp_path / "b").exists()
 
 
 def test_a_mistake_found_late_leaves_the_previous_run_in_place(tmp_path, fake_stages):

@@ -316,7 +316,10 @@ def _run_sweep(a) -> int:
 def _add_pipeline(sub) -> None:
     p = sub.add_parser("pipeline", help="every stage on defaults into one folder")
     p.add_argument("--out", type=Path, default=Path("out"), help="the output folder, swapped in whole at the end")
-    p.add_argument("--teacher", type=Path, default=None, help=TEACHER_HELP)
+    p.add_argument("--oracle", choices=("lqr", "td3"), default="lqr",
+                   help="with no --teacher: lqr (the LQR oracle designed from MuJoCo into OUT/teacher, the default) "
+                        "or td3 (the shipped TD3 policy)")
+    p.add_argument("--teacher", type=Path, default=None, help="a teacher folder (overrides --oracle)")
     p.add_argument("--episodes", type=positive_int, default=50, help="closed-loop episodes for evaluate and cosim")
     p.set_defaults(func=_run_pipeline)
 
@@ -324,7 +327,7 @@ def _add_pipeline(sub) -> None:
 def _run_pipeline(a) -> int:
     from treegen.pipeline import PipelineConfig, run_pipeline
 
-    r = run_pipeline(PipelineConfig(out=a.out, teacher=a.teacher, episodes=a.episodes), log=_progress)
+    r = run_pipeline(PipelineConfig(out=a.out, teacher=a.teacher, oracle=a.oracle, episodes=a.episodes), log=_progress)
     if r.failed:
         print(f"pipeline stopped at {r.failed}: {r.message}")
         return 1

@@ -31,6 +31,11 @@ class LQRConfig:
     eps: float = 1e-6  # central-difference step of the linearisation
 
 
+# The oracle treegen pipeline distils by default, and generated/ was distilled from: a stiffer angle weight and a
+# cheaper force than LQRConfig's defaults give the widest margins measured (docs/RESULTS.md).
+PIPELINE_ORACLE = LQRConfig(q=(1.0, 100.0, 1.0, 1.0), r=0.1)
+
+
 def validate_config(cfg: LQRConfig) -> None:
     q = np.asarray(cfg.q, dtype=np.float64)
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.any(q < 0) or not np.any(q > 0):

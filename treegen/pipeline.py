@@ -1,4 +1,8 @@
-"""Every stage on defaults into one folder: distil, export, verify, co-simulate, report.
+"""Every stage on defaults into one folder: design the LQR oracle, distil, export, verify, co-simulate, report.
+
+The default teacher is the LQR oracle designed from MuJoCo's linearisation (lqr.PIPELINE_ORACLE, written into
+OUT/teacher): the shipped TD3 policy limit-cycles through saturation, and every faithful student of it does too
+(docs/RESULTS.md). `oracle="td3"` distils the shipped TD3 policy instead; `teacher` names any teacher folder.
 
 The stages are called as library functions (treegen.stages) with results passed in memory. The whole folder is one
 output set: built in a hidden sibling and swapped in at the end, so `--out` holds the previous run or this one.
@@ -11,15 +15,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from treegen import outputs, resources, stages
+from treegen.errors import TreegenError
 
 EXPORT_DIR = "export"
+TEACHER_DIR = "teacher"
+ORACLES = ("lqr", "td3")
 CONTROLLER_NAME = "treegen_controller"
 
 
 @dataclass
 class PipelineConfig:
     out: Path = Path("out")
-    teacher: Path | None = None  # None: the shipped teacher
+    teacher: Path | None = None  # a teacher folder; None: the oracle below
+    oracle: str = "lqr"  # with no teacher folder: "lqr" (designed into OUT/teacher) or "td3" (the shipped policy)
     episodes: int = 50  # closed-loop episodes for distill's evaluation and cosim
 
 
@@ -38,7 +46,10 @@ def run_pipeline(cfg: PipelineConfig, log=print) -> PipelineResult:
     """
     stages.check_count(cfg.episodes, "--episodes")
     out = outputs.check_folder(cfg.out)
-    teacher = resources.teacher_dir(cfg.teacher)
+    if cfg.oracle not in ORACLES:
+        raise TreegenError(f"--oracle {cfg.oracle!r}: choose one of {', '.join(ORACLES)}")
+    designed = cfg.teacher is None and cfg.oracle == "lqr"
+    teacher = None if designed else resources.teacher_dir(cfg.teacher)
     spec = resources.spec_file("default.toml")
     result = PipelineResult(out)
 
@@ -52,9 +63,23 @@ def run_pipeline(cfg: PipelineConfig, log=print) -> PipelineResult:
         return value
 
     def build(work: Path) -> None:
+        nonlocal teacher
         exported = work / EXPORT_DIR
-        d = timed("distill", lambda: stages.distill(stages.DistillJob(out=work, teacher=teacher,
-                                                                      episodes=cfg.episodes)))
+        if designed:  # designed beside the work folder (distill owns it), then kept in it as OUT/teacher
+            import shutil
+            import tempfile
+
+            from treegen import lqr
+
+            with tempfile.TemporaryDirectory(prefix=".treegen-oracle-", dir=work.parent) as tmp:
+                timed("teacher lqr", lambda: lqr.write_teacher(lqr.PIPELINE_ORACLE, Path(tmp) / TEACHER_DIR))
+                d = timed("distill", lambda: stages.distill(stages.DistillJob(
+                    out=work, teacher=Path(tmp) / TEACHER_DIR, episodes=cfg.episodes)))
+                shutil.copytree(Path(tmp) / TEACHER_DIR, work / TEACHER_DIR)
+            teacher = work / TEACHER_DIR
+        else:
+            d = timed("distill", lambda: stages.distill(stages.DistillJob(out=work, teacher=teacher,
+                                                                          episodes=cfg.episodes)))
         files = {}
         for fmt in ("py", "c", "fmu"):
             r = timed(f"export {fmt}", lambda fmt=fmt: stages.export(stages.ExportConfig(
