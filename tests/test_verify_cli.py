@@ -342,3 +342,16 @@ def test_a_property_over_its_time_budget_ends_unknown_budget(tmp_path, capsys):
                                      'box = { theta = [-0.2, 0.2], theta_dot = [-1, 1] }\n', capsys)
     assert rc == 1 and report["properties"][0]["verdict"] == "unknown (budget)"
     assert "UNKNOWN (BUDGET)" in out and "time budget ran out" in out
+
+
+@pytest.mark.parametrize("command", ["verify", "certify"])
+def test_a_spec_that_is_a_fifo_or_a_folder_is_refused_without_waiting(tmp_path, capsys, command):
+    import os
+
+    fifo = tmp_path / "spec.toml"
+    os.mkfifo(fifo)  # reading it would wait for a writer forever
+    for spec in (fifo, tmp_path):
+        assert main([command, str(GENERATED_TREE), "--spec", str(spec)] + (["--no-teacher"] if command == "verify"
+                                                                          else [])) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("treegen: error: ") and str(spec) in err and err.count("\n") == 1

@@ -46,6 +46,30 @@ def spec_file(name: str = "default.toml") -> Path:
     return path
 
 
+SPEC_MAX_BYTES = 4 << 20
+
+
+def read_toml(path: Path | str, what: str = "spec file") -> dict:
+    """A TOML file (a verify or certify spec) as a dict, read as a capped regular file; any problem is one TreegenError."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python < 3.11
+        import tomli as tomllib
+    from treegen.tree import TreeFileError, read_regular_file
+
+    path = Path(path)
+    try:
+        raw = read_regular_file(path, what, SPEC_MAX_BYTES)
+    except TreeFileError as e:
+        raise TreegenError(str(e)) from None
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise TreegenError(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as e:
+        raise TreegenError(f"{path}: not valid TOML ({e})") from None
+
+
 def jinja_env():
     """The one Jinja2 environment every exporter and the report render with: strict, no autoescape surprises."""
     import jinja2

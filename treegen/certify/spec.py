@@ -6,17 +6,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
 import numpy as np
 
 from treegen import plant
 from treegen.certify.pieces import STATE_BOUND
 from treegen.errors import TreegenError
-from treegen.resources import specs_dir
+from treegen.resources import read_toml, specs_dir
 
 KINDS = ("invariant", "reach")
 RESET_BOX = (np.full(4, -plant.RESET_NOISE), np.full(4, plant.RESET_NOISE))
@@ -77,18 +72,7 @@ DEFAULT_SPEC = specs_dir() / "certify-default.toml"  # verify/ in a checkout, tr
 def load_spec(path: Path | str | None) -> CertifySpec:
     """Read and check a spec; None reads the shipped verify/certify-default.toml (in a checkout or a wheel)."""
     path = DEFAULT_SPEC if path is None else Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TreegenError(f"{path}: no such spec file") from None
-    except IsADirectoryError:
-        raise TreegenError(f"{path}: is a directory, not a spec file") from None
-    except UnicodeDecodeError:
-        raise TreegenError(f"{path}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as e:
-        raise TreegenError(f"{path}: not valid TOML ({e})") from None
-    except OSError as e:
-        raise TreegenError(f"{path}: cannot read ({e.strerror})") from None
+    data = read_toml(path)
 
     def fail(where, msg):
         raise TreegenError(f"{path}: {where}: {msg}")

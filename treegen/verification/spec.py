@@ -7,12 +7,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
 from treegen.errors import TreegenError
+from treegen.resources import read_toml
 from treegen.tree import Feature, Tree
 from treegen.verification.encoding import Box
 
@@ -86,16 +82,7 @@ class SpecFile:
 def load_spec(path: Path | str) -> SpecFile:
     """Read and check one spec file; a mistake raises TreegenError naming the file, the property and the field."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TreegenError(f"{path}: no such spec file") from None
-    except IsADirectoryError:
-        raise TreegenError(f"{path}: is a directory, not a spec file") from None
-    except UnicodeDecodeError:
-        raise TreegenError(f"{path}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as e:
-        raise TreegenError(f"{path}: not valid TOML ({e})") from None
+    data = read_toml(path)
     unknown = set(data) - {"property", "seed", "description", "time_budget_s"}
     if unknown:
         raise TreegenError(f"{path}: unknown top-level key {sorted(unknown)[0]!r} (expected [[property]] tables)")
