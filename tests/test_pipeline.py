@@ -50,24 +50,33 @@ def fake_stages(monkeypatch):
     for name, fn in (("distill", distill), ("verify", verify), ("cosim", cosim), ("report", report)):
         monkeypatch.setattr(stages, name, fn)
     monkeypatch.setattr(pipeline, "_scenario", lambda episodes: None)
+
+    def robustness(tree_path, teacher, out):
+        calls.append(("robustness", out))
+        outputs.write_folder(out, {"robustness.json": b'{"format": "treegen.robustness", "version": 1}\n'},
+                             "fake robustness")
+
+    monkeypatch.setattr(pipeline, "_robustness", robustness)
     return calls, calls_fail
 
 
 def test_the_stages_run_in_order_on_each_others_results(tmp_path, fake_stages):
     calls, _ = fake_stages
     r = pipeline.run_pipeline(pipeline.PipelineConfig(out=tmp_path / "out", episodes=3), log=lambda m: None)
-    assert r.failed is None and [c[0] for c in calls] == ["distill", "verify", "cosim", "report"]
+    assert r.failed is None and [c[0] for c in calls] == ["distill", "verify", "cosim", "robustness", "report"]
     out = tmp_path / "out"
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [outputs.MARKER, "teacher", "tree.json", "metrics.json", "export", "verify.json", "cosim.json", "report"])
+        [outputs.MARKER, "teacher", "tree.json", "metrics.json", "export", "verify.json", "cosim.json", "robustness",
+         "report"])
     assert json.loads((out / "teacher" / "teacher.json").read_text())["kind"] == "lqr"  # the designed oracle
     work = calls[0][1].out  # the hidden sibling the set is built in
-    assert calls[1][1].teacher == work / "teacher" and calls[3][1].teacher == work / "teacher"  # verify, report
+    assert calls[1][1].teacher == work / "teacher" and calls[4][1].teacher == work / "teacher"  # verify, report
+    assert calls[4][1].robustness == work / "robustness"
     fmu = calls[2][1].fmu
     assert fmu.name == "treegen_controller.fmu" and fmu.parent.name == "export"  # the export's own result
-    assert calls[0][1].episodes == 3 and calls[3][1].verify_report.name == "verify.json"
-    assert [t.name for t in r.timings] == ["teacher lqr", "distill", "export py", "export c", "export fmu", "verify", "cosim",
-                                          "report"]
+    assert calls[0][1].episodes == 3 and calls[4][1].verify_report.name == "verify.json"
+    assert [t.name for t in r.timings] == ["teacher lqr", "distill", "export py", "export c", "export fmu", "verify",
+                                          "cosim", "robustness", "report"]
     marker = json.loads((out / outputs.MARKER).read_text())
     assert marker["entries"] == sorted(p.name for p in out.iterdir() if p.name != outputs.MARKER)
 

@@ -484,3 +484,26 @@ def test_affine_dashboard_frames_carry_each_terms_contribution(affine_report):
     assert seen > 50
     nodes = {n["id"]: n for n in dashboard.tree_map(tree)}
     assert nodes[3]["affine"] and nodes[3]["formula"] == tree.leaf_formula(3) and not nodes[2]["affine"]
+
+
+def test_a_robustness_result_shows_as_a_margins_table_and_a_plot(tmp_path):
+    from treegen import stages
+    from treegen.margins import margin_rows
+
+    result = {"format": "treegen.robustness", "version": 1, "config": {"episodes": 2},
+              "axes": {"push": {"unit": "rad/s", "levels": [0.0, 0.4, 0.8]}},
+              "policies": {"tree": {"axes": {"push": {"levels": [0.0, 0.4, 0.8], "success": [1.0, 1.0, 0.5],
+                                                       "margin": 0.4, "saturated": False}}}}}
+    rob = tmp_path / "rob"
+    rob.mkdir()
+    (rob / "robustness.json").write_text(json.dumps(result))
+    index = stages.report(stages.ReportConfig(tree=ROOT / "generated" / "tree.json", out=tmp_path / "r", episodes=1,
+                                              steps=20, robustness=rob)).index
+    html = index.read_text()
+    section = html[html.index('<section id="robustness">'):html.index("</section>", html.index('id="robustness"'))]
+    assert margin_rows(result)[1] == [["tree", "0.4 (50% at 0.8)"]]
+    assert "<td>0.4 (50% at 0.8)</td>" in section and "push (rad/s)" in section and "robustness.png" in section
+    assert (tmp_path / "r" / "robustness.png").stat().st_size > 1000
+    with pytest.raises(TreegenError, match="not a robustness result"):
+        stages.report(stages.ReportConfig(tree=ROOT / "generated" / "tree.json", out=tmp_path / "r2", episodes=1,
+                                          steps=20, robustness=ROOT / "generated" / "tree.json"))

@@ -519,6 +519,8 @@ def _add_report(sub) -> None:
     p.add_argument("--verify-report", type=Path, default=None, help="a treegen verify --report JSON file to show")
     p.add_argument("--metrics", type=Path, default=None,
                    help="a treegen evaluate --report JSON file for the metrics table (default: from the rollouts)")
+    p.add_argument("--robustness", type=Path, default=None,
+                   help="a treegen robustness --out folder (or its robustness.json) for the margins table and plot")
     p.set_defaults(func=_run_report)
 
 
@@ -526,7 +528,8 @@ def _run_report(a) -> int:
     from treegen.stages import ReportConfig, report
 
     r = report(ReportConfig(tree=a.tree, out=a.out, teacher=a.teacher, episodes=a.episodes, steps=a.steps,
-                            seed=a.seed, verify_report=a.verify_report, metrics=a.metrics), progress=_progress)
+                            seed=a.seed, verify_report=a.verify_report, metrics=a.metrics,
+                            robustness=a.robustness), progress=_progress)
     print(r.index)
     return 0
 

@@ -1,4 +1,5 @@
-"""Every stage on defaults into one folder: design the LQR oracle, distil, export, verify, co-simulate, report.
+"""Every stage on defaults into one folder: design the LQR oracle, distil, export, verify, co-simulate, measure
+robustness margins, report.
 
 The default teacher is the LQR oracle designed from MuJoCo's linearisation (lqr.PIPELINE_ORACLE, written into
 OUT/teacher): the shipped TD3 policy limit-cycles through saturation, and every faithful student of it does too
@@ -19,6 +20,7 @@ from treegen.errors import TreegenError
 
 EXPORT_DIR = "export"
 TEACHER_DIR = "teacher"
+ROBUSTNESS_DIR = "robustness"
 ORACLES = ("lqr", "td3")
 CONTROLLER_NAME = "treegen_controller"
 
@@ -97,12 +99,21 @@ def run_pipeline(cfg: PipelineConfig, log=print) -> PipelineResult:
         if not c.ok:
             result.failed, result.message = "cosim", "the FMU and the tree in Python gave different forces"
             return
+        timed("robustness", lambda: _robustness(d.tree_path, teacher, work / ROBUSTNESS_DIR))
         timed("report", lambda: stages.report(stages.ReportConfig(
             tree=d.tree_path, out=work / "report", teacher=teacher, verify_report=work / "verify.json",
-            metrics=d.metrics_path), progress=log))
+            metrics=d.metrics_path, robustness=work / ROBUSTNESS_DIR), progress=log))
 
     outputs.write_folder(out, build, "treegen pipeline")
     return result
+
+
+def _robustness(tree_path: Path, teacher: Path, out: Path) -> None:
+    """The default severity ladders for the tree beside its teacher, into out/ (robustness.json, .md, .png)."""
+    from treegen import robustness
+
+    robustness.write_output(robustness.robustness([tree_path], robustness.RobustnessConfig(), teacher_dir=teacher),
+                            out)
 
 
 def _scenario(episodes: int):

@@ -18,6 +18,7 @@ import numpy as np
 
 from treegen import __version__, plant
 from treegen.errors import TreegenError
+from treegen.margins import format_table, plot  # noqa: F401 (the CLI calls format_table from here)
 
 FORMAT = "treegen.robustness"
 VERSION = 1
@@ -269,62 +270,6 @@ def _config_dict(cfg: RobustnessConfig) -> dict:
 
 
 # --- output --------------------------------------------------------------------------------------
-def format_margin(ax: dict) -> str:
-    if ax["margin"] is None:
-        first = ax["success"][0]
-        return f"none ({first:.0%} at {ax['levels'][0]:g})"
-    text = f"{ax['margin']:g}"
-    if ax["saturated"]:
-        return f">= {text}"
-    nxt = ax["levels"][ax["levels"].index(ax["margin"]) + 1]
-    return f"{text} ({ax['success'][ax['levels'].index(ax['margin']) + 1]:.0%} at {nxt:g})"
-
-
-def format_table(result: dict) -> str:
-    """Markdown: one row per policy, one column per axis, each cell the margin (and the next level's success)."""
-    axes = list(result["axes"])
-    head = "| margin | " + " | ".join(f"{a} ({result['axes'][a]['unit']})" if result["axes"][a]["unit"] else a
-                                      for a in axes) + " |"
-    lines = [head, "|---" * (len(axes) + 1) + "|"]
-    for name, pol in result["policies"].items():
-        lines.append(f"| {name} | " + " | ".join(format_margin(pol["axes"][a]) for a in axes) + " |")
-    n = result["config"]["episodes"]
-    return "\n".join(lines) + (f"\n\n{n} episodes per level; margin = the last level of the unbroken run of 100% "
-                               "success from the mildest level.\n")
-
-
-def plot(result: dict, path: Path) -> None:
-    """Success against severity, one panel per axis, every policy a line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    axes = list(result["axes"])
-    cols = min(3, len(axes))
-    rows = (len(axes) + cols - 1) // cols
-    fig, grid = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
-    for k, a in enumerate(axes):
-        ax = grid[k // cols][k % cols]
-        for name, pol in result["policies"].items():
-            d = pol["axes"][a]
-            ax.plot(d["levels"], [100 * s for s in d["success"]], marker="o", label=name)
-        info = result["axes"][a]
-        ax.set_xlabel(f"{a} ({info['unit']})" if info["unit"] else a)
-        ax.set_ylabel("success (%)")
-        ax.set_ylim(-5, 105)
-        ax.grid(alpha=0.3)
-    for k in range(len(axes), rows * cols):
-        grid[k // cols][k % cols].axis("off")
-    grid[0][0].legend(fontsize=8)
-    fig.suptitle(f"robustness: {result['config']['episodes']} episodes per level")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100, metadata={"Software": None})
-    plt.close(fig)
-
-
-
-
 def check_output_dir(out_dir: Path) -> None:
     """Refuse a folder treegen did not write (it would be replaced) or one that cannot be written (treegen.outputs)."""
     from treegen import outputs

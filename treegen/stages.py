@@ -361,6 +361,7 @@ class ReportConfig:
     seed: int = 1000
     verify_report: Path | None = None
     metrics: Path | None = None
+    robustness: Path | None = None  # a `treegen robustness` folder (or its robustness.json) to show
 
 
 @dataclass
@@ -379,6 +380,11 @@ def report(cfg: ReportConfig, progress=None) -> ReportResult:
     tree = tree_mod.load(cfg.tree)
     verify_report = report_mod.pages.load_verify_report(cfg.verify_report) if cfg.verify_report else None
     metrics = report_mod.pages.load_metrics(cfg.metrics, tree.sha256) if cfg.metrics else None
+    robustness = None
+    if cfg.robustness is not None:
+        path = Path(cfg.robustness)
+        robustness = jsonio.load(path / "robustness.json" if path.is_dir() else path, "treegen.robustness",
+                                 "robustness result (--robustness)")
     if not report_mod.reads_the_plant(tree):  # an imported tree: the parts that need no closed loop
         if progress:
             progress(f"note: {report_mod.plant_note(tree)}")
@@ -395,7 +401,7 @@ def report(cfg: ReportConfig, progress=None) -> ReportResult:
     if progress:
         progress("report: drawing the figures and the dashboard")
     index = report_mod.build_report(tree, traces, cfg.out, verify_report=verify_report, metrics=metrics,
-                                    source=str(cfg.tree))
+                                    source=str(cfg.tree), robustness=robustness)
     return ReportResult(index)
 
 

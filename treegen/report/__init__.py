@@ -22,11 +22,12 @@ __all__ = ["build_report", "check_report_inputs", "reads_the_plant", "plant_note
 
 
 def build_report(tree, traces: dict, out_dir, verify_report=None, metrics: dict | None = None,
-                 source: str | None = None) -> Path:
+                 source: str | None = None, robustness: dict | None = None) -> Path:
     """Write the whole report into out_dir (replaced only if it is empty or an earlier report); returns index.html.
 
     tree: a Tree or a tree-file path. verify_report: a `treegen verify --report` dict or JSON path.
     metrics: {"teacher": {...}, "tree": {...}}; without it the table is computed from the traces.
+    robustness: a `treegen robustness` result (its margins table and plot are shown).
     """
     if not isinstance(tree, tree_mod.Tree):
         source = source or str(tree)
@@ -46,7 +47,7 @@ def build_report(tree, traces: dict, out_dir, verify_report=None, metrics: dict 
     out_dir = outputs.check_folder(out_dir)
     # the whole folder is the set: built beside, swapped in; an earlier report goes, a user's file is refused
     outputs.write_folder(out_dir, lambda work: _write(tree, traces, work, verify_report, metrics, metrics_note,
-                                                      source), "treegen report")
+                                                      source, robustness), "treegen report")
     return out_dir / "index.html"
 
 
@@ -71,7 +72,7 @@ def _build_plant_free(tree, out_dir, verify_report, source) -> Path:
     return out_dir / "index.html"
 
 
-def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, source) -> None:
+def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, source, robustness=None) -> None:
     if traces is None:
         figures = plots.draw_plant_free(tree, work)
     else:
@@ -92,7 +93,16 @@ def _write(tree, traces, work: Path, verify_report, metrics, metrics_note, sourc
         missing.append("No decision-boundary map: the tree does not read both theta and theta_dot.")
     if traces is not None and "learning_curve" not in figures:
         missing.append("No learning curve: the teacher's training log holds none.")
+    robust_view = None
+    if robustness is not None:
+        from treegen import margins
+
+        margins.plot(robustness, work / "robustness.png")
+        head, rows = margins.margin_rows(robustness)
+        robust_view = {"columns": head, "rows": rows, "png": "robustness.png",
+                       "episodes": robustness["config"]["episodes"]}
     index = pages.render_index(
+        robustness=robust_view,
         tree=facts, figures=figure_rows, missing_figures=missing, rules=rules_text,
         metrics=pages.metrics_table(metrics), metrics_note=metrics_note,
         verify=pages.verify_view(verify_report, tree.sha256), has_dashboard=traces is not None,
