@@ -55,13 +55,10 @@ def read_toml(path: Path | str, what: str = "spec file") -> dict:
         import tomllib
     except ModuleNotFoundError:  # Python < 3.11
         import tomli as tomllib
-    from treegen.tree import TreeFileError, read_regular_file
+    from treegen.jsonio import read_regular_file  # the one capped reader, its errors already TreegenErrors
 
     path = Path(path)
-    try:
-        raw = read_regular_file(path, what, SPEC_MAX_BYTES)
-    except TreeFileError as e:
-        raise TreegenError(str(e)) from None
+    raw = read_regular_file(path, what, SPEC_MAX_BYTES)
     try:
         return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
