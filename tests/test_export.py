@@ -3,7 +3,9 @@ unusual trees export correctly, names that would inject code are refused with no
 
 from __future__ import annotations
 
+import array
 import ast
+import collections
 import io
 import json
 import math
@@ -177,7 +179,12 @@ def test_python_act_reads_any_sequence_as_float64():
     s = [0.01, -0.02, 0.3, 0.1]
     expected = tree.predict([s])[0]
     assert module.act(s) == module.act(tuple(s)) == module.act(np.array(s)) == expected
+    assert module.act(np.array([s, s])[1]) == module.act(array.array("d", s)) == expected
+    assert module.act(collections.deque(s)) == module.act(memoryview(array.array("d", s))) == expected
     assert module.act(np.array(s, dtype=np.float32)) == tree.predict([np.array(s, dtype=np.float32)])[0]
+    assert module.act([np.float32(v) for v in s]) == tree.predict([np.array(s, dtype=np.float32)])[0]
+    with pytest.raises(TypeError):  # a 1 x 4 array is not one observation
+        module.act(np.array([s]))
 
 
 def test_python_explain_reads_as_rules():

@@ -146,6 +146,26 @@ def test_code_outside_the_emitted_subset_is_an_error(tree, tmp_path, snippet, me
         validate_translation(tree, odd, "py")
 
 
+def test_act_reading_obs_as_a_list_is_proved_and_the_assumption_stated(tree):
+    report = validate_translation(tree, PY, "py")
+    assert "if type(obs) is not list:" in PY.read_text() and report["verdict"] == "proved"
+    assert any("tolist()" in a for a in report["assumptions"])
+
+
+@pytest.mark.parametrize("old, new", [("obs = obs.tolist()", "obs = obs.tolist()[::-1]"),
+                                      ("obs = list(obs)", "obs = sorted(obs)"),
+                                      ("if type(obs) is not list:", "if type(obs) is list:"),
+                                      ('TREE_SHA256 = ', 'list = tuple\nTREE_SHA256 = ')])
+def test_a_changed_read_as_list_statement_is_refused_not_proved(tree, tmp_path, old, new):
+    """The statement that reads obs as a list is taken as given only exactly as the template writes it."""
+    text = PY.read_text()
+    assert text.count(old) == 1
+    odd = tmp_path / "odd.py"
+    odd.write_text(text.replace(old, new))
+    with pytest.raises(TreegenError, match="outside the subset"):
+        validate_translation(tree, odd, "py")
+
+
 def test_bad_arguments_are_errors(tree, tmp_path):
     with pytest.raises(TreegenError, match="unknown language"):
         validate_translation(tree, PY, "rust")

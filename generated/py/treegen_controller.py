@@ -6,6 +6,7 @@ act(obs) -> float      the action `force` in [-3.0, 3.0]
 explain(obs) -> list   the decision path as rules: node, feature, value, threshold, branch, test; then the leaf
 
 obs holds the inputs in this order: x, theta, x_dot, theta_dot; each entry is read as a float64.
+act reads a list as it is, anything else (a numpy row, say) through its tolist(), which holds the same numbers.
 Semantics (scikit-learn's, as the tree file states): a feature is its linear combination in float64; a node
 sends NaN to its `missing` side, otherwise left iff float32(value) <= threshold. Each test below is the
 equivalent float64 comparison `value <= bound`, bound = treegen.tree.float32_le_bound(threshold); the
@@ -38,6 +39,11 @@ def clip(law, nan_value):
 
 def act(obs):
     """The tree's action for one observation."""
+    if type(obs) is not list:  # a numpy row (what gymnasium hands over): one tolist(), not a numpy scalar per entry
+        try:
+            obs = obs.tolist()
+        except AttributeError:  # a tuple, or another sequence without tolist()
+            obs = list(obs)
     x = float(obs[0])
     theta = float(obs[1])
     x_dot = float(obs[2])

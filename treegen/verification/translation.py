@@ -66,7 +66,7 @@ def validate_translation(tree, path, language: str, budget_s: float | None = DEF
     if lang == "py":
         assumptions.append("Python: the module's names bound once to a number (ACTION_LOW, say) are not rebound at "
                            "run time, and its functions are not replaced")
-    term = python_act_term(path, inputs) if lang == "py" else c_act_term(path, inputs, assumptions)
+    term = python_act_term(path, inputs, assumptions) if lang == "py" else c_act_term(path, inputs, assumptions)
     program = lift(term, inputs, t.inputs, str(path))
     function = "act" if lang == "py" else "<prefix>_act"
     report = _compare(t, program, started, budget_s)
@@ -417,8 +417,9 @@ def _int_constant(v: int, where: str):
 
 
 # Python ---------------------------------------------------------------------------------------------------
-def python_act_term(path: Path, inputs: list) -> z3.FPRef:
-    """The value `act(obs)` in a Python module returns, as a Z3 term."""
+def python_act_term(path: Path, inputs: list, assumptions: list | None = None) -> z3.FPRef:
+    """The value `act(obs)` in a Python module returns, as a Z3 term; if act reads obs through tolist(), that
+    it gives obs's entries is added to `assumptions`."""
     where = str(path)
     try:
         module = ast.parse(path.read_text(), filename=where)
@@ -431,8 +432,13 @@ def python_act_term(path: Path, inputs: list) -> z3.FPRef:
     args = fn.args
     if len(args.args) != 1 or args.vararg or args.kwarg or args.kwonlyargs or args.posonlyargs or fn.decorator_list:
         raise Unsupported(f"{where}: act must take exactly one parameter and have no decorators")
-    env = {args.args[0].arg: _Obs(inputs), _FUNCTIONS: _py_module_scope(module, where)}
-    return _run(fn.body, env, lambda s, e: _py_stmt(s, e, where), where)
+    scope = _py_module_scope(module, where)
+    env = {args.args[0].arg: _Obs(inputs), _FUNCTIONS: scope}
+    term = _run(fn.body, env, lambda s, e: _py_stmt(s, e, where), where)
+    if scope["read_as_list"] and assumptions is not None:
+        assumptions.append("Python: obs.tolist(), where act reads obs through it (a numpy row, say), gives obs's "
+                           "entries in order, each with the value float() reads from obs itself")
+    return term
 
 
 _FUNCTIONS = "<functions>"  # env key (not an identifier): the file's own functions and numeric constants
@@ -455,7 +461,34 @@ def _py_module_scope(module, where: str) -> dict:
             constants[n.targets[0].id] = n.value
     once = {k for k, v in counts.items() if v == 1}
     return {"functions": {k: v for k, v in functions.items() if k in once},
-            "constants": {k: v for k, v in constants.items() if k in once}, "depth": 0}
+            "constants": {k: v for k, v in constants.items() if k in once}, "depth": 0,
+            "bound": set(counts), "read_as_list": False}
+
+
+# act may read obs as a list first (one tolist() of a numpy row, not a numpy scalar per entry); the statement is
+# accepted exactly as the template writes it, `obs` being the parameter's name, and taken as given in the report.
+_READ_AS_LIST = """
+if type(obs) is not list:
+    try:
+        obs = obs.tolist()
+    except AttributeError:
+        obs = list(obs)
+"""
+_READ_AS_LIST_NAMES = ("type", "list", "AttributeError")
+
+
+def _is_read_as_list(s, env) -> bool:
+    """Whether s is the template's `obs as a list` statement for the observation parameter, its names unshadowed."""
+    if not isinstance(s, ast.If):
+        return False
+    scope = env.get(_FUNCTIONS) or {}
+    names = [n for n, v in env.items() if isinstance(v, _Obs)]
+    if len(names) != 1 or any(n in env or n in scope.get("bound", ()) for n in _READ_AS_LIST_NAMES):
+        return False
+    if ast.dump(s) != ast.dump(ast.parse(_READ_AS_LIST.replace("obs", names[0])).body[0]):
+        return False
+    scope["read_as_list"] = True
+    return True
 
 
 def _py_call(node, env, at):
@@ -487,7 +520,7 @@ def _py_stmt(s, env, where):
     at = f"{where}:{getattr(s, 'lineno', '?')}"
     if isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant) and isinstance(s.value.value, str):
         return None  # docstring
-    if isinstance(s, ast.Pass):
+    if isinstance(s, ast.Pass) or _is_read_as_list(s, env):
         return None
     if isinstance(s, ast.Assign) and len(s.targets) == 1:
         target = s.targets[0]
