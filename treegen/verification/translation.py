@@ -22,6 +22,7 @@ the emitted source pins with #error and FP_CONTRACT pragmas; the report's `assum
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import math
 import os
@@ -465,8 +466,9 @@ def _py_module_scope(module, where: str) -> dict:
             "bound": set(counts), "read_as_list": False}
 
 
-# act may read obs as a list first (one tolist() of a numpy row, not a numpy scalar per entry); the statement is
-# accepted exactly as the template writes it, `obs` being the parameter's name, and taken as given in the report.
+# act may read obs as a list first (one tolist() of a numpy row, not a numpy scalar per entry). The statement is
+# accepted exactly as written here, `obs` being the parameter's name, and taken as given in the report; this is the
+# validator's own copy, so a template that changes it is refused, not trusted.
 _READ_AS_LIST = """
 if type(obs) is not list:
     try:
@@ -477,15 +479,25 @@ if type(obs) is not list:
 _READ_AS_LIST_NAMES = ("type", "list", "AttributeError")
 
 
+@functools.lru_cache(maxsize=8)
+def _read_as_list_dumps(obs: str) -> tuple[str, str]:
+    """ast.dump of the statement's test and of the whole statement, for the parameter name obs."""
+    statement = ast.parse(_READ_AS_LIST.replace("obs", obs)).body[0]
+    return ast.dump(statement.test), ast.dump(statement)
+
+
 def _is_read_as_list(s, env) -> bool:
-    """Whether s is the template's `obs as a list` statement for the observation parameter, its names unshadowed."""
+    """Whether s is the `obs as a list` statement for the observation parameter, its names unshadowed."""
     if not isinstance(s, ast.If):
         return False
-    scope = env.get(_FUNCTIONS) or {}
     names = [n for n, v in env.items() if isinstance(v, _Obs)]
-    if len(names) != 1 or any(n in env or n in scope.get("bound", ()) for n in _READ_AS_LIST_NAMES):
+    if len(names) != 1:
         return False
-    if ast.dump(s) != ast.dump(ast.parse(_READ_AS_LIST.replace("obs", names[0])).body[0]):
+    test, whole = _read_as_list_dumps(names[0])
+    if ast.dump(s.test) != test or ast.dump(s) != whole:  # the test first: a tree's if holds its whole subtree
+        return False
+    scope = env.get(_FUNCTIONS) or {}
+    if any(n in env or n in scope.get("bound", ()) for n in _READ_AS_LIST_NAMES):
         return False
     scope["read_as_list"] = True
     return True
