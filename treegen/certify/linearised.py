@@ -2,7 +2,7 @@
 upright rest state, with the disturbance bound W estimated by sampling MuJoCo's residuals. Sampled W, not proved.
 
 The certified loop is x+ = A x + B u(x) + c + w with u the tree on a stand-in observation that is affine in the state
-(sin theta read as theta, cos theta as 1; certify/pieces.StateMap). w(x) = mj_step(x, tree(obs(x))) - (A x + B u(x)
+(sin theta read as theta, cos theta as 1): the plant's own `Plant.certify.linearisation`, as a certify/pieces.StateMap. w(x) = mj_step(x, tree(obs(x))) - (A x + B u(x)
 + c) carries both MuJoCo's nonlinearity and the stand-in's error; W is its sampled maximum times the safety factor
 (certify/model.estimate_errors), so every result holds only if every residual lies in that W, which is not proved.
 The ellipsoid proof itself is certify/invariant.py's, the one the InvertedPendulum certificates use.
@@ -10,7 +10,6 @@ The ellipsoid proof itself is certify/invariant.py's, the one the InvertedPendul
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ from treegen.certify.invariant import (Ellipsoid, box_limits, check_scale, conta
 from treegen.certify.model import Plant, estimate_errors, mujoco_samples
 from treegen.certify.pieces import Controller, StateMap, tree_pieces
 from treegen.errors import TreegenError
+from treegen.plants.dynamics import LINEARISED, NONE, Linearisation
 
 SAMPLED_W = "sampled W, not proved"
 RESTS_ON = (f"{SAMPLED_W}: MuJoCo's linearisation around upright (central differences of mj_step over one control "
@@ -31,34 +31,6 @@ RESTS_ON = (f"{SAMPLED_W}: MuJoCo's linearisation around upright (central differ
             "proves that it does")
 
 
-@dataclass(frozen=True)
-class Linearisation:
-    """A MuJoCo plant's state (qpos then qvel) and the affine stand-in for its observation near upright."""
-
-    state_names: tuple[str, ...]
-    state_low: tuple[float, ...]  # the range a spec's boxes must lie in (inside the stand-in's validity)
-    state_high: tuple[float, ...]
-    stand_in: StateMap
-    note: str
-
-
-def _idp() -> Linearisation:
-    # observation: x, sin t1, sin t2, cos t1, cos t2, x_dot, t1_dot, t2_dot, constraint force
-    M = np.zeros((9, 6))
-    for obs_i, state_i in ((0, 0), (1, 1), (2, 2), (5, 3), (6, 4), (7, 5)):
-        M[obs_i, state_i] = 1.0
-    o = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-    high = (0.9, 0.5, 0.5, 5.0, 5.0, 5.0)
-    return Linearisation(("x", "theta1", "theta2", "x_dot", "theta1_dot", "theta2_dot"), tuple(-h for h in high),
-                         high, StateMap(M, o, np.array([1.0, math.pi / 2, math.pi / 2, 10.0, 10.0, 10.0])),
-                         "sin(theta) read as theta, cos(theta) as 1 and the cart's constraint force as 0")
-
-
-LINEARISED = {"InvertedDoublePendulum-v5": _idp}
-NOT_LINEARISED = {
-    "Swimmer-v5": "it has no rest state to hold (its task is to swim), so there is no set to certify invariant",
-    "Hopper-v5": "its dynamics switch with the foot's ground contact, so no one linearisation holds near any state",
-}
 _TOP = {"description", "seed", "plant", "model", "falsification", "certificate"}
 _MODEL = {"disturbance", "samples", "refine_evaluations", "safety_factor", "eps"}
 _CERT = {"name", "kind", "description", "expect", "falsify", "rate", "q", "contains", "within", "scale_grid",
@@ -96,10 +68,15 @@ class LinearisedSpec:
     certificates: list = None
 
 
-def applies(data: dict) -> bool:
-    """Whether a spec names a MuJoCo plant this module certifies (or refuses with its reason)."""
-    pid = data.get("plant") if isinstance(data, dict) else None
-    return pid in LINEARISED or pid in NOT_LINEARISED
+def applies(plant) -> bool:
+    """Whether this module certifies the plant (on its linearisation), or refuses it with the plant's reason."""
+    return plant.certify.kind in (LINEARISED, NONE)
+
+
+def stand_in(lin: Linearisation) -> StateMap:
+    """The linearisation's stand-in observation as the map the tree's pieces are read through."""
+    return StateMap(np.array(lin.obs_matrix, dtype=np.float64), np.array(lin.obs_offset, dtype=np.float64),
+                    np.array(lin.state_bound, dtype=np.float64))
 
 
 def parse(path: Path, data: dict) -> LinearisedSpec:
@@ -112,10 +89,11 @@ def parse(path: Path, data: dict) -> LinearisedSpec:
         raise TreegenError(f"{path}: {where}: {msg}")
 
     pid = data["plant"]
-    if pid in NOT_LINEARISED:
-        fail("plant", f"{pid} has no analytic dynamics, and no linearisation to certify on: {NOT_LINEARISED[pid]}")
+    plant = plants.get(pid)
+    if plant.certify.kind == NONE:
+        fail("plant", f"{pid} has no analytic dynamics, and no linearisation to certify on: {plant.certify.reason}")
     _keys(data, _TOP, "top level", fail)
-    plant, lin = plants.get(pid), LINEARISED[pid]()
+    lin = plant.certify.linearisation
     spec = LinearisedSpec(path=path, plant=plant, lin=lin, description=_str(data, "description", "", "top level", fail),
                           seed=_int(data, "seed", 0, 0, 2**32 - 1, "top level", fail), certificates=[])
     model = _table(data, "model", fail)
@@ -189,7 +167,7 @@ def run_linearised(spec: LinearisedSpec, tree, tree_meta: dict, emit=print) -> d
     t0 = time.monotonic()
     mj = MujocoPlant.of_plant(plant)
     model = Plant(linearize(eps=spec.eps, mj=mj), mj)
-    sm = lin.stand_in
+    sm = stand_in(lin)
 
     def stand_in_act(X):
         return tree.predict(np.atleast_2d(X) @ sm.M.T + sm.o)

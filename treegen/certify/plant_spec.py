@@ -96,9 +96,10 @@ def parse(path: Path, data: dict, plant_override=None) -> PlantSpec:
     plant = plants.get(pid)
     dyn = plant.dynamics
     if dyn is None:
+        with_equations = ", ".join(p.id for p in plants.registered() if p.dynamics is not None)
         fail("plant", f"{plant.id} has no analytic dynamics for a reach-avoid or invariant certificate (those with "
-                      f"equations: Pendulum-v1, MountainCarContinuous-v0, CartPole-v1, Acrobot-v1; the MuJoCo "
-                      f"cart-pole uses the spec format of verify/certify-default.toml)")
+                      f"equations: {with_equations}; the MuJoCo cart-pole uses the spec format of "
+                      f"verify/certify-default.toml)")
     spec = PlantSpec(path=path, plant=plant, description=_get(data, "description", str, "", "top level", fail),
                      seed=_int(data, "seed", 0, 0, 2**32 - 1, "top level", fail))
     fal = data.get("falsification", {})

@@ -63,11 +63,14 @@ def _plant_spec(cfg: CertifyConfig):
     data = read_toml(Path(cfg.spec))
     if not plant_spec.is_plant_spec(data) and cfg.plant is None:
         return None
+    from treegen import plants
     from treegen.certify import linearised
 
-    if linearised.applies({**data, "plant": cfg.plant or data.get("plant")}):
-        return linearised.parse(Path(cfg.spec), {**data, "plant": cfg.plant or data.get("plant")})
-    return plant_spec.parse(Path(cfg.spec), data, cfg.plant)
+    pid = cfg.plant or data.get("plant")
+    plant = plants.resolve(pid) if isinstance(pid, str) else None  # an id, a plant TOML file or module:factory
+    if plant is not None and linearised.applies(plant):
+        return linearised.parse(Path(cfg.spec), {**data, "plant": plant.id})
+    return plant_spec.parse(Path(cfg.spec), data, plant.id if cfg.plant else None)
 
 
 def run_plant(cfg: CertifyConfig, pspec, emit=print) -> dict:

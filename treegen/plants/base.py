@@ -8,6 +8,10 @@ from typing import Callable
 
 import numpy as np
 
+from treegen.plants.dynamics import EQUATIONS, LINEARISED, MUJOCO, NONE, Certify
+
+UNSTATED = ("none is stated for it (a plant TOML file cannot state equations or a linearisation; a module:factory "
+            "plant can, as Plant.dynamics or Plant.certify)")
 
 @dataclass(frozen=True)
 class Signal:
@@ -168,9 +172,22 @@ class Plant:
     success_threshold: float | None = None  # rule "return": the return that succeeds (default reward_threshold)
     excursions: tuple[str, ...] = ()  # observation entries whose max |value| metrics report; the first also steady
     dynamics: object = field(default=None, compare=False)  # plants.dynamics.Dynamics: equations for certificates
+    # what a certificate rests on; None: the equations when `dynamics` is given, else none (UNSTATED)
+    certify: Certify | None = field(default=None, compare=False)
     extra: tuple[tuple[str, object], ...] = field(default=(), compare=False)
 
     def __post_init__(self):
+        if self.certify is None:
+            object.__setattr__(self, "certify", Certify(EQUATIONS) if self.dynamics is not None
+                               else Certify(NONE, reason=UNSTATED))
+        if (self.certify.kind == EQUATIONS) != (self.dynamics is not None):
+            raise ValueError(f"plant {self.id}: certify kind \"equations\" goes with `dynamics`, and only with it")
+        if self.certify.kind in (MUJOCO, LINEARISED) and self.engine != "mujoco":
+            raise ValueError(f"plant {self.id}: certify kind {self.certify.kind!r} needs engine \"mujoco\"")
+        lin = self.certify.linearisation
+        if lin is not None and len(lin.obs_matrix) != len(self.observation):
+            raise ValueError(f"plant {self.id}: the linearisation's stand-in gives {len(lin.obs_matrix)} observation "
+                             f"entries, not {len(self.observation)}")
         if self.success not in ("", "survive", "goal", "return"):
             raise ValueError(f"plant {self.id}: success rule {self.success!r}: choose survive, goal or return")
         names = self.obs_names

@@ -1,4 +1,4 @@
-"""A plant's update equations as data: one step function, generic over the arithmetic it runs in.
+"""A plant's update equations as data, and what a certificate of the plant rests on (`Certify`).
 
 Each analytic plant writes Gymnasium's `step` once, as `step(state, action, ops)`, in terms of `ops`: `FloatOps`
 (float64 numpy arrays, rounding where Gymnasium rounds, checked bit for bit against env.step) or the
@@ -48,6 +48,49 @@ class Dynamics:
         S = np.atleast_2d(np.asarray(states, dtype=np.float64))
         out = self.observe(tuple(S[:, j] for j in range(S.shape[1])), FLOAT)
         return np.column_stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (len(S),)) for v in out])
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """A MuJoCo plant's state (qpos then qvel) near its rest state, and the affine stand-in for its observation,
+    obs ~ obs_matrix @ x + obs_offset, that a certificate on its linearisation (W sampled) reads."""
+
+    state_names: tuple[str, ...]
+    state_low: tuple[float, ...]  # the range a spec's boxes must lie in (inside the stand-in's validity)
+    state_high: tuple[float, ...]
+    obs_matrix: tuple[tuple[float, ...], ...]  # (observation entries, states)
+    obs_offset: tuple[float, ...]
+    state_bound: tuple[float, ...]  # |x_i| <= bound_i over every set the certifier reasons on (its rounding bounds)
+    note: str  # what the stand-in reads differently from the plant, for every report
+
+    def __post_init__(self):
+        d = len(self.state_names)
+        if not (len(self.state_low) == len(self.state_high) == len(self.state_bound) == d
+                and all(len(row) == d for row in self.obs_matrix) and len(self.obs_offset) == len(self.obs_matrix)):
+            raise ValueError("a linearisation needs one low, high and bound per state, and one row and offset per "
+                             "observation entry with one coefficient per state")
+
+
+EQUATIONS, MUJOCO, LINEARISED, NONE = "equations", "mujoco", "linearised", "none"
+CERTIFY_KINDS = (EQUATIONS, MUJOCO, LINEARISED, NONE)
+
+
+@dataclass(frozen=True)
+class Certify:
+    """What a certificate of the plant rests on: its analytic equations (Plant.dynamics, W proved), MuJoCo's model
+    read as the cart-pole's equations (certify/dynamics.py, W proved), a linearisation with W sampled, or none."""
+
+    kind: str  # one of CERTIFY_KINDS
+    linearisation: Linearisation | None = None  # kind "linearised"
+    reason: str = ""  # kind "none": why no certificate can rest on anything
+
+    def __post_init__(self):
+        if self.kind not in CERTIFY_KINDS:
+            raise ValueError(f"certify kind {self.kind!r}: choose {', '.join(CERTIFY_KINDS)}")
+        if (self.kind == LINEARISED) != (self.linearisation is not None):
+            raise ValueError("a linearisation goes with certify kind \"linearised\", and only with it")
+        if (self.kind == NONE) != bool(self.reason):
+            raise ValueError("certify kind \"none\" needs its reason, and only it has one")
 
 
 class FloatOps:

@@ -3,6 +3,7 @@
 import numpy as np
 
 from treegen.plants.base import MujocoSteps, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.dynamics import NONE, Certify
 
 
 def _terminated(obs: np.ndarray) -> np.ndarray:
@@ -73,6 +74,8 @@ PLANT = Plant(
         PerturbationAxis("torso_mass", "model", "x", (1.2, 1.5, 2.0), target="torso", field="body_mass"),
     ),
     mujoco=MujocoSteps(_observe, _reward, _step_terminated),
+    certify=Certify(NONE, reason="its dynamics switch with the foot's ground contact, so no one linearisation holds "
+                                 "near any state"),
     reset_noise=5e-3,
     success="return",
     plot_signals=("z", "torso_angle", "thigh_angle", "leg_angle", "foot_angle", "vx"),

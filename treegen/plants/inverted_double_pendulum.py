@@ -1,8 +1,11 @@
 """MuJoCo InvertedDoublePendulum-v5: two poles on a cart, balanced by one force."""
 
+import math
+
 import numpy as np
 
 from treegen.plants.base import Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.dynamics import LINEARISED, Certify, Linearisation
 
 POLE_LENGTH = 0.6  # m, each pole (the model's geoms)
 
@@ -34,6 +37,19 @@ def _reward(s: dict, action: np.ndarray, terminated: np.ndarray, env) -> np.ndar
     vel_penalty = 1e-3 * v1**2 + 5e-3 * v2**2
     alive_bonus = env._healthy_reward * (~terminated).astype(np.int64)
     return alive_bonus - dist_penalty - vel_penalty
+
+
+def _stand_in() -> Linearisation:
+    """The observation near upright as an affine map of the state (x, theta1, theta2, then their rates)."""
+    # observation: x, sin t1, sin t2, cos t1, cos t2, x_dot, t1_dot, t2_dot, constraint force
+    M = np.zeros((9, 6))
+    for obs_i, state_i in ((0, 0), (1, 1), (2, 2), (5, 3), (6, 4), (7, 5)):
+        M[obs_i, state_i] = 1.0
+    high = (0.9, 0.5, 0.5, 5.0, 5.0, 5.0)
+    return Linearisation(("x", "theta1", "theta2", "x_dot", "theta1_dot", "theta2_dot"), tuple(-h for h in high),
+                         high, tuple(tuple(row) for row in M), (0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0),
+                         (1.0, math.pi / 2, math.pi / 2, 10.0, 10.0, 10.0),
+                         "sin(theta) read as theta, cos(theta) as 1 and the cart's constraint force as 0")
 
 
 PLANT = Plant(
@@ -79,6 +95,7 @@ PLANT = Plant(
     recipe=(("features", "plant"), ("max_depth", 4), ("leaves", "affine"), ("sigma", 0.1), ("rollout_episodes", 20),
             ("rollout_steps", 1000), ("dagger_iters", 4), ("validation_episodes", 10)),
     specs=(("verify", "inverted_double_pendulum.toml"), ("certify", "certify-idp.toml")),  # sampled W, not proved
+    certify=Certify(LINEARISED, _stand_in()),
     zoo="rl-zoo3 2.9.2 hyperparams/ppo.yml InvertedDoublePendulum-v2"
         " (its only entry here; sac and td3 take SB3 defaults and need --steps)",
     hyperparams={

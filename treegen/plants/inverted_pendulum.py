@@ -3,6 +3,7 @@
 import numpy as np
 
 from treegen.plants.base import Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.dynamics import MUJOCO, Certify
 
 THETA_LIMIT = 0.2  # rad: Gymnasium terminates beyond it
 RESET_NOISE = 0.01  # qpos and qvel uniform in +-0.01
@@ -66,6 +67,7 @@ PLANT = Plant(
     specs=(("verify", "default.toml"), ("certify", "certify-default.toml")),
     recipe=(("max_depth", 2), ("leaves", "affine"), ("features", "pole_urgency")),
     mujoco=MujocoSteps(_observe, _reward, _step_terminated),
+    certify=Certify(MUJOCO),  # certify/dynamics.py: the cart-pole's equations read from its MjModel, W proved
     reset_noise=RESET_NOISE,
     success="survive",
     excursions=("theta", "x"),

@@ -1,6 +1,7 @@
 """Gymnasium LunarLanderContinuous-v3 (Box2D): land between the flags with a main and a lateral engine."""
 
 from treegen.plants.base import PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.dynamics import NONE, Certify
 
 PLANT = Plant(
     id="LunarLanderContinuous-v3",
@@ -32,6 +33,8 @@ PLANT = Plant(
     recipe=(("features", "raw"), ("max_depth", 3), ("leaves", "affine"), ("sigma", 0.2), ("rollout_episodes", 10),
             ("rollout_steps", 1000), ("dagger_iters", 3), ("validation_episodes", 10)),
     packages=("box2d", "pygame"),
+    certify=Certify(NONE, reason="its Box2D physics switches with the legs' and body's contacts, and treegen has no "
+                                 "equations for it"),
     zoo="rl-zoo3 2.9.2 hyperparams/ars.yml (sb3-contrib), ppo.yml, sac.yml, td3.yml, entries LunarLanderContinuous-v3",
     hyperparams={
         "ars": {"n_timesteps": 2_000_000, "policy": "MlpPolicy", "n_envs": 1, "normalize": True, "learning_rate": 0.018,

@@ -3,6 +3,7 @@
 import numpy as np
 
 from treegen.plants.base import MujocoSteps, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.dynamics import NONE, Certify
 
 
 def _observe(s: dict) -> np.ndarray:
@@ -42,6 +43,8 @@ PLANT = Plant(
         PerturbationAxis("gear", "model", "x", (0.8, 0.6, 0.4), target="0", field="actuator_gear"),  # its actuators are unnamed: by index
     ),
     mujoco=MujocoSteps(_observe, _reward),
+    certify=Certify(NONE, reason="it has no rest state to hold (its task is to swim), so there is no set to certify "
+                                 "invariant"),
     reset_noise=0.1,
     plot_signals=("tip_angle", "joint1_angle", "joint2_angle", "tip_vx"),
     # target 16 leaves; 4 suffice: the ARS teacher is a clipped linear law, and a ridge law per joint torque per leaf

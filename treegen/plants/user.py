@@ -8,6 +8,7 @@ from pathlib import Path
 
 from treegen.errors import TreegenError
 from treegen.plants.base import Plant, Signal, box_action, discrete_action
+from treegen.plants.dynamics import NONE, Certify
 
 TOML_FIELDS = ("id", "env_id", "control_period", "episode_steps", "observation", "action")
 
@@ -33,16 +34,17 @@ def from_toml(path: Path | str) -> Plant:
     id, env_id (a registered Gymnasium id), control_period, episode_steps, [[observation]] tables (name, unit, low,
     high) and [action] (kind "box" with names, units, low, high lists; or "discrete" with name and labels);
     optional: reward_threshold, reset_low/reset_high (default: the observation's ranges), env_kwargs, plot_signals,
-    failure (text), packages.
+    failure (text), packages, and [certify] kind = "none" with its reason (equations and linearisations are code:
+    a module:factory plant states them).
     """
     from treegen.resources import read_toml
 
     doc = read_toml(path, "plant file")
     unknown = sorted(set(doc) - set(TOML_FIELDS) - {"reward_threshold", "reset_low", "reset_high", "env_kwargs",
-                                                    "plot_signals", "failure", "packages", "description"})
+                                                    "plot_signals", "failure", "packages", "description", "certify"})
     if unknown:
         raise TreegenError(f"{path}: field '{unknown[0]}': unknown (known: {', '.join(TOML_FIELDS)}, reward_threshold, "
-                           f"reset_low, reset_high, env_kwargs, plot_signals, failure, packages)")
+                           f"reset_low, reset_high, env_kwargs, plot_signals, failure, packages, certify)")
     pid, env_id = _need(doc, "id", str, "", path), _need(doc, "env_id", str, "", path)
     period = _need(doc, "control_period", float, "", path)
     steps = _need(doc, "episode_steps", int, "", path)
@@ -101,14 +103,33 @@ def from_toml(path: Path | str) -> Plant:
     threshold = doc.get("reward_threshold")
     if threshold is not None:
         threshold = _need(doc, "reward_threshold", float, "", path)
+    certify = _certify(doc, path)
     try:
         return Plant(id=pid, env_id=env_id, engine="gymnasium", observation=tuple(signals), action=action,
                      control_period=period, episode_steps=steps, reward_threshold=threshold, reset_low=reset[0],
                      reset_high=reset[1], failure=str(doc.get("failure", "as the environment terminates")),
                      env_kwargs=tuple(sorted(kwargs.items())), plot_signals=tuple(doc.get("plot_signals", ())),
-                     packages=tuple(doc.get("packages", ())), source=str(path))
+                     packages=tuple(doc.get("packages", ())), source=str(path), certify=certify)
     except ValueError as e:
         raise TreegenError(f"{path}: {e}") from None
+
+
+def _certify(doc: dict, path) -> Certify | None:
+    """The plant file's [certify] table: kind "none" and why no certificate can rest on the plant (None if absent)."""
+    if "certify" not in doc:
+        return None
+    table = _need(doc, "certify", dict, "", path)
+    extra = sorted(set(table) - {"kind", "reason"})
+    if extra:
+        raise TreegenError(f"{path}: field 'certify.{extra[0]}': unknown (known: kind, reason)")
+    kind = _need(table, "kind", str, "certify.", path)
+    if kind != NONE:
+        raise TreegenError(f"{path}: field 'certify.kind': {kind!r}: a plant file can only say \"none\" (equations "
+                           f"and a linearisation are code: give the plant as module:factory with Plant.certify)")
+    reason = _need(table, "reason", str, "certify.", path).strip()
+    if not reason:
+        raise TreegenError(f"{path}: field 'certify.reason': say why no certificate can rest on the plant")
+    return Certify(NONE, reason=reason)
 
 
 def from_factory(text: str) -> Plant:
