@@ -267,34 +267,6 @@ PLANTS_SEED = 20_000_000  # episode i of the plants grid resets with PLANTS_SEED
 # (below 10^7 for data seeds < 100), validation (distill.VALIDATION_SEED and up) and held-out rollouts never reach it
 ROBUSTNESS_SEED = 21_000_000  # the ladders' episode i resets with ROBUSTNESS_SEED + i
 PLANTS_FORMAT = "treegen.plants-sweep"
-# published numbers only as found in the source named beside them; a plant with none has no entry
-ANCHORS = {
-    "LunarLanderContinuous-v3": [
-        {"method": "SPLIT-PO", "number": "285 mean reward with 1-3 linear leaves (its neural network: 287)",
-         "source": "Hellouin de Menibus, SPLIT-PO, TU Delft bachelor thesis 2025, "
-                   "https://repository.tudelft.nl/record/uuid:11c406d5-8a19-47f5-bf33-73229824fc88"},
-        {"method": "ITER", "number": "solved with an oblique tree of depth 2",
-         "source": "Engelhardt et al., Iterative Oblique Decision Trees Deliver Explainable RL Models, Algorithms "
-                   "16(6):282, 2023, https://www.mdpi.com/1999-4893/16/6/282"},
-    ],
-    **{pid: [{"method": "ITER", "number": "solved with a shallow oblique tree (every classic-control task)",
-              "source": "Engelhardt et al., Algorithms 16(6):282, 2023, https://www.mdpi.com/1999-4893/16/6/282"}]
-       for pid in ("CartPole-v1", "MountainCarContinuous-v0", "Acrobot-v1", "Pendulum-v1")},
-    "InvertedPendulum-v5": [
-        {"method": "ICCT", "number": "parity with deep RL on six domains with 300-600x fewer parameters (no "
-                                     "per-domain return found in the abstract)",
-         "source": "Paleja et al., Interpretable Reinforcement Learning for Robotics and Continuous Control, "
-                   "arXiv:2311.10041, 2023"}],
-    "InvertedDoublePendulum-v5": [
-        {"method": "ICCT", "number": "parity with deep RL on six domains with 300-600x fewer parameters (no "
-                                     "per-domain return found in the abstract)",
-         "source": "Paleja et al., arXiv:2311.10041, 2023"}],
-}
-ANCHORS["CartPole-v1"] = ANCHORS["CartPole-v1"] + [
-    {"method": "VIPER", "number": "a provably stable tree equal in reward to its DNN oracle (no number in the "
-                                  "abstract)",
-     "source": "Bastani, Pu, Solar-Lezama, Verifiable Reinforcement Learning via Policy Extraction, NeurIPS 2018, "
-               "arXiv:1805.08328"}]
 
 
 def returns_summary(returns, threshold) -> dict:
@@ -352,7 +324,7 @@ def plant_row_and_tree(plant_id: str, episodes: int = 100, robustness_episodes: 
 
     plant = plants.get(plant_id)
     row = {"plant": plant.id, "action": plant.action.describe(), "threshold": plant.return_to_succeed,
-           "anchors": ANCHORS.get(plant.id, [])}
+           "anchors": [dataclasses.asdict(a) for a in plant.anchors]}
     try:
         folder = shipped_teacher(plant.id)
     except TreegenError as e:

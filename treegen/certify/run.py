@@ -70,7 +70,7 @@ def _plant_spec(cfg: CertifyConfig):
     plant = plants.resolve(pid) if isinstance(pid, str) else None  # an id, a plant TOML file or module:factory
     if plant is not None and linearised.applies(plant):
         return linearised.parse(Path(cfg.spec), {**data, "plant": plant.id})
-    return plant_spec.parse(Path(cfg.spec), data, plant.id if cfg.plant else None)
+    return plant_spec.parse(Path(cfg.spec), data, plant.id if plant is not None else None)
 
 
 def run_plant(cfg: CertifyConfig, pspec, emit=print) -> dict:

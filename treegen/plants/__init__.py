@@ -9,10 +9,10 @@ from __future__ import annotations
 import importlib
 
 from treegen.errors import TreegenError
-from treegen.plants.base import (ActionSpace, Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action,
-                                 discrete_action)
+from treegen.plants.base import (ActionSpace, Anchor, Feature, MujocoSteps, PerturbationAxis, Plant, Signal,
+                                 box_action, discrete_action)
 
-__all__ = ["ActionSpace", "Feature", "MujocoSteps", "PerturbationAxis", "Plant", "Signal", "box_action", "discrete_action",
+__all__ = ["ActionSpace", "Anchor", "Feature", "MujocoSteps", "PerturbationAxis", "Plant", "Signal", "box_action", "discrete_action",
            "DEFAULT_PLANT", "get", "ids", "registered", "register", "resolve", "check_same", "check_tree_actions",
            "tree_actions"]
 

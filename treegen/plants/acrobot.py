@@ -3,6 +3,7 @@
 import numpy as np
 
 from treegen.plants.base import Feature, PerturbationAxis, Plant, Signal, discrete_action
+from treegen.plants.anchors import ITER_CLASSIC
 from treegen.plants.dynamics import Dynamics
 
 # gymnasium/envs/classic_control/acrobot.py ("book" dynamics, no torque noise)
@@ -99,6 +100,7 @@ PLANT = Plant(
     reset_noise=0.1,
     reset_width_options=("low", "high"),
     success="goal",
+    anchors=(ITER_CLASSIC,),
     zoo="rl-zoo3 2.9.2 hyperparams/ars.yml (sb3-contrib), dqn.yml, ppo.yml, entries Acrobot-v1",
     hyperparams={
         "ars": {"n_timesteps": 500_000, "policy": "MlpPolicy", "n_envs": 1, "normalize": True, "learning_rate": 0.018,

@@ -116,6 +116,15 @@ class PerturbationAxis:
 
 
 @dataclass(frozen=True)
+class Anchor:
+    """A published result on the plant, quoted only as found in its source."""
+
+    method: str
+    number: str
+    source: str
+
+
+@dataclass(frozen=True)
 class MujocoSteps:
     """How a MuJoCo plant's Gymnasium env observes, rewards and terminates, written over a batch of MjData rows.
 
@@ -171,6 +180,7 @@ class Plant:
     success: str = ""  # "survive" (all steps, never terminated), "goal" (terminated = reached), "return"
     success_threshold: float | None = None  # rule "return": the return that succeeds (default reward_threshold)
     excursions: tuple[str, ...] = ()  # observation entries whose max |value| metrics report; the first also steady
+    anchors: tuple[Anchor, ...] = field(default=(), compare=False)  # what the plants grid reads its row against
     dynamics: object = field(default=None, compare=False)  # plants.dynamics.Dynamics: equations for certificates
     # what a certificate rests on; None: the equations when `dynamics` is given, else none (UNSTATED)
     certify: Certify | None = field(default=None, compare=False)

@@ -4,7 +4,8 @@ import numpy as np
 
 import math
 
-from treegen.plants.base import Feature, PerturbationAxis, Plant, Signal, discrete_action
+from treegen.plants.anchors import ITER_CLASSIC
+from treegen.plants.base import Anchor, Feature, PerturbationAxis, Plant, Signal, discrete_action
 from treegen.plants.dynamics import Dynamics
 
 THETA_LIMIT = 12 * 2 * math.pi / 360  # rad, as Gymnasium writes it
@@ -84,6 +85,10 @@ PLANT = Plant(
     reset_width_options=("low", "high"),
     kick_state=(("theta_dot", 3),),  # env.state = [x, x_dot, theta, theta_dot]
     gym_observe=_observe,
+    anchors=(ITER_CLASSIC, Anchor(
+        "VIPER", "a provably stable tree equal in reward to its DNN oracle (no number in the abstract)",
+        "Bastani, Pu, Solar-Lezama, Verifiable Reinforcement Learning via Policy Extraction, NeurIPS 2018, "
+        "arXiv:1805.08328")),
     zoo="rl-zoo3 2.9.2 hyperparams/ars.yml (sb3-contrib), dqn.yml, ppo.yml, entries CartPole-v1",
     hyperparams={
         "ars": {"policy": "LinearPolicy", "n_envs": 1, "n_timesteps": 50_000, "n_delta": 2},

@@ -4,7 +4,8 @@ import math
 
 import numpy as np
 
-from treegen.plants.base import Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.anchors import ICCT_NUMBER
+from treegen.plants.base import Anchor, Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action
 from treegen.plants.dynamics import LINEARISED, Certify, Linearisation
 
 POLE_LENGTH = 0.6  # m, each pole (the model's geoms)
@@ -96,6 +97,7 @@ PLANT = Plant(
             ("rollout_steps", 1000), ("dagger_iters", 4), ("validation_episodes", 10)),
     specs=(("verify", "inverted_double_pendulum.toml"), ("certify", "certify-idp.toml")),  # sampled W, not proved
     certify=Certify(LINEARISED, _stand_in()),
+    anchors=(Anchor("ICCT", ICCT_NUMBER, "Paleja et al., arXiv:2311.10041, 2023"),),
     zoo="rl-zoo3 2.9.2 hyperparams/ppo.yml InvertedDoublePendulum-v2"
         " (its only entry here; sac and td3 take SB3 defaults and need --steps)",
     hyperparams={

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from treegen.plants.base import Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.anchors import ICCT_NUMBER
+from treegen.plants.base import Anchor, Feature, MujocoSteps, PerturbationAxis, Plant, Signal, box_action
 from treegen.plants.dynamics import MUJOCO, Certify
 
 THETA_LIMIT = 0.2  # rad: Gymnasium terminates beyond it
@@ -71,6 +72,8 @@ PLANT = Plant(
     reset_noise=RESET_NOISE,
     success="survive",
     excursions=("theta", "x"),
+    anchors=(Anchor("ICCT", ICCT_NUMBER, "Paleja et al., Interpretable Reinforcement Learning for Robotics and "
+                                       "Continuous Control, arXiv:2311.10041, 2023"),),
     zoo="rl-zoo3 2.9.2 hyperparams/ppo.yml InvertedPendulum-v2"
         " (its only entry here; sac and td3 take SB3 defaults and need --steps)",
     hyperparams={

@@ -1,6 +1,7 @@
 """Gymnasium LunarLanderContinuous-v3 (Box2D): land between the flags with a main and a lateral engine."""
 
-from treegen.plants.base import PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.anchors import ITER_URL
+from treegen.plants.base import Anchor, PerturbationAxis, Plant, Signal, box_action
 from treegen.plants.dynamics import NONE, Certify
 
 PLANT = Plant(
@@ -35,6 +36,12 @@ PLANT = Plant(
     packages=("box2d", "pygame"),
     certify=Certify(NONE, reason="its Box2D physics switches with the legs' and body's contacts, and treegen has no "
                                  "equations for it"),
+    anchors=(Anchor("SPLIT-PO", "285 mean reward with 1-3 linear leaves (its neural network: 287)",
+                    "Hellouin de Menibus, SPLIT-PO, TU Delft bachelor thesis 2025, "
+                    "https://repository.tudelft.nl/record/uuid:11c406d5-8a19-47f5-bf33-73229824fc88"),
+             Anchor("ITER", "solved with an oblique tree of depth 2",
+                    "Engelhardt et al., Iterative Oblique Decision Trees Deliver Explainable RL Models, Algorithms "
+                    f"16(6):282, 2023, {ITER_URL}")),
     zoo="rl-zoo3 2.9.2 hyperparams/ars.yml (sb3-contrib), ppo.yml, sac.yml, td3.yml, entries LunarLanderContinuous-v3",
     hyperparams={
         "ars": {"n_timesteps": 2_000_000, "policy": "MlpPolicy", "n_envs": 1, "normalize": True, "learning_rate": 0.018,

@@ -3,6 +3,7 @@
 import numpy as np
 
 from treegen.plants.base import Feature, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.anchors import ITER_CLASSIC
 from treegen.plants.dynamics import Dynamics
 
 # gymnasium/envs/classic_control/continuous_mountain_car.py
@@ -88,6 +89,7 @@ PLANT = Plant(
     # rl-zoo3 hyperparams/td3.yml MountainCarContinuous-v0 explores with noise std 0.5 (Ornstein-Uhlenbeck there)
     extra=(("td3", (("total_timesteps", 50_000), ("learning_starts", 10_000), ("exploration_noise", 0.5),
                     ("eval_every", 5000))),),
+    anchors=(ITER_CLASSIC,),
     zoo="rl-zoo3 2.9.2 hyperparams/ars.yml (sb3-contrib), sac.yml, td3.yml, ppo.yml, entries MountainCarContinuous-v0",
     hyperparams={
         "ars": {"n_timesteps": 500_000, "policy": "MlpPolicy", "n_envs": 1, "normalize": True, "learning_rate": 0.018,

@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from treegen.plants.base import Feature, PerturbationAxis, Plant, Signal, box_action
+from treegen.plants.anchors import ITER_CLASSIC
 from treegen.plants.dynamics import Dynamics
 
 # gymnasium/envs/classic_control/pendulum.py
@@ -87,6 +88,7 @@ PLANT = Plant(
     # rl-zoo3 hyperparams/td3.yml Pendulum-v1: gamma 0.98, lr 1e-3, 1e4 warm-up steps, 2e4 steps
     extra=(("td3", (("total_timesteps", 30_000), ("learning_starts", 10_000), ("learning_rate", 1e-3),
                     ("gamma", 0.98), ("eval_every", 2000))),),
+    anchors=(ITER_CLASSIC,),
     zoo="rl-zoo3 2.9.2 hyperparams/ars.yml (sb3-contrib), sac.yml, td3.yml, ppo.yml, entries Pendulum-v1",
     hyperparams={
         "ars": {"n_timesteps": 2_000_000, "policy": "MlpPolicy", "n_envs": 1, "normalize": True, "learning_rate": 0.018,
