@@ -173,3 +173,37 @@ def test_every_package_is_listed_in_pyproject():
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     packages = {module_name(p.parent / "__init__.py") for p in PACKAGE.rglob("__init__.py")}
     assert packages - listed == set()
+
+
+# the one literal plant id outside treegen/plants/: tree.py imports nothing of treegen, and a tree file without a
+# "plant" field means this plant (every file written before plants existed)
+PLANT_ID_LITERALS_ALLOWED = {("treegen.tree", "InvertedPendulum-v5")}
+
+
+def plant_id_literals(source: str, ids) -> list[tuple[int, str]]:
+    """(line, id) of every string constant in source that is a registered plant id, docstrings left out."""
+    tree = ast.parse(source)
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and n.body
+                  and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    return [(n.lineno, n.value) for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+            and n.value in ids and id(n) not in docstrings]
+
+
+def test_the_literal_finder_sees_a_plant_keyed_branch():
+    ids = {"CartPole-v1", "Hopper-v5"}
+    found = plant_id_literals('"""CartPole-v1 docs."""\nif p.id == "CartPole-v1":\n    x = {"Hopper-v5": 1}\n'
+                              'y = f"{p.id} is not CartPole-v1"\n', ids)
+    assert found == [(2, "CartPole-v1"), (3, "Hopper-v5")]
+
+
+def test_no_module_outside_the_plants_keys_on_a_plant_id():
+    """What differs by plant is data on the Plant value (treegen/plants/), never a branch or a table keyed by its id."""
+    from treegen import plants
+
+    ids = set(plants.ids())
+    offenders = [f"{name}:{line}: {pid!r}" for name, path in modules().items()
+                 if name != "treegen.plants" and not name.startswith("treegen.plants.")
+                 for line, pid in plant_id_literals(path.read_text(encoding="utf-8"), ids)
+                 if (name, pid) not in PLANT_ID_LITERALS_ALLOWED]
+    assert offenders == [], "key the behaviour on a Plant field instead: " + ", ".join(offenders)

@@ -210,13 +210,14 @@ def _run_teacher_import(a) -> int:
 
 
 def _run_teacher_train(a) -> int:
+    from treegen import plants
     from treegen.stages import SB3TrainConfig, TeacherTrainConfig, train_sb3_teacher, train_teacher
 
     if a.algo is not None and (a.caps_temporal or a.caps_spatial):
         raise TreegenError("--caps-temporal / --caps-spatial go with the CleanRL TD3 (no --algo); "
                            "Stable-Baselines3 trains without them")
     if a.algo is not None:
-        r = train_sb3_teacher(SB3TrainConfig(out=a.out, plant=a.plant or "InvertedPendulum-v5", algo=a.algo,
+        r = train_sb3_teacher(SB3TrainConfig(out=a.out, plant=a.plant or plants.DEFAULT_PLANT, algo=a.algo,
                                              steps=a.steps, seed=a.seed, episodes=a.episodes,
                                              progress=not a.no_progress), log=_progress)
         _print_teacher(r)
@@ -260,10 +261,11 @@ def _add_teacher_lqr(tsub) -> None:
 
 
 def _run_teacher_lqr(a) -> int:
+    from treegen import plants
     from treegen.lqr import LQRConfig, write_teacher
 
     the_plant = _plant(a)
-    if the_plant is not None and the_plant.id != "InvertedPendulum-v5":
+    if the_plant is not None and the_plant.id != plants.DEFAULT_PLANT:  # lqr.py designs on its MuJoCo model only
         raise TreegenError(f"teacher lqr: the LQR design linearises InvertedPendulum-v5's MuJoCo model; plant "
                            f"{the_plant.id} has none (train one: treegen teacher train --plant {the_plant.id})")
     try:
@@ -307,6 +309,7 @@ def _add_robustness(sub) -> None:
 
 
 def _run_robustness(a) -> int:
+    from treegen import plants
     from treegen.robustness import RobustnessConfig, check_output_dir, format_table, robustness, write_output
 
     def floats(text, what):
@@ -337,7 +340,7 @@ def _run_robustness(a) -> int:
         given["axes"] = tuple(x.strip() for x in a.axes.split(",") if x.strip())
     cfg = RobustnessConfig.for_plant(the_plant.id, **given)
     teacher = a.teacher
-    if teacher is None and not a.no_teacher and the_plant.id != "InvertedPendulum-v5":
+    if teacher is None and not a.no_teacher and the_plant.id != plants.DEFAULT_PLANT:  # robustness finds its own
         teacher = resources.shipped_teacher(the_plant.id)
     inputs = (*a.policy, teacher)
     check_output_dir(a.out, inputs)

@@ -94,7 +94,9 @@ def repo_file(relative: str) -> Path:
 
 def shipped_teacher(plant_id: str | None = None) -> Path:
     """The teacher treegen ships for a plant (None: InvertedPendulum-v5); a TreegenError if it ships none."""
-    if plant_id is None or plant_id == "InvertedPendulum-v5":
+    from treegen.plants import DEFAULT_PLANT
+
+    if plant_id is None or plant_id == DEFAULT_PLANT:  # its teacher ships where it did before there were plants
         return SHIPPED_TEACHER
     folder = SHIPPED_TEACHERS / plant_id
     if not (folder / TEACHER_META).is_file():
@@ -130,13 +132,13 @@ def teacher_dir(path: Path | str | None, plant_id: str | None = None) -> Path:
     meta_path = folder / TEACHER_META
     if not meta_path.exists():
         raise TreegenError(f"{what}: no teacher here ({TEACHER_META} missing)")
+    from treegen import plants
+
     meta = teacher_meta(folder)
-    named = meta.get("plant", "InvertedPendulum-v5")
+    named = meta.get("plant", plants.DEFAULT_PLANT)
     if plant_id is not None and named != plant_id:
         raise TreegenError(f"{meta_path}: the teacher was trained on plant {named}, not {plant_id}")
     if "env_id" in meta:
-        from treegen import plants
-
         # a built-in plant's env id is known; a user's plant (a TOML file, a factory) may spell its own
         env_id = plants.get(named).env_id if named in plants.ids() and plants.get(named).source == "builtin" else None
         if env_id is not None and meta["env_id"] != env_id:

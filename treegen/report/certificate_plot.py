@@ -123,7 +123,9 @@ def certificate_figure(report: dict, name: str | None = None, dims: tuple[str, s
     ax.autoscale_view()
     ax.set_xlabel(dims[0])
     ax.set_ylabel(dims[1])
-    plant = report["plant"] if isinstance(report["plant"], str) else report["plant"].get("id", "InvertedPendulum-v5")
+    from treegen.plants import DEFAULT_PLANT  # the MuJoCo cart-pole's reports name no plant id
+
+    plant = report["plant"] if isinstance(report["plant"], str) else report["plant"].get("id", DEFAULT_PLANT)
     note = _axes_note(names, dims) + (f" [{SAMPLED_W}]" if sampled_w(report) else "")
     ax.set_title(f"{plant}: {title}" + (f"\n{note}" if note else ""), fontsize=9)
     return fig
