@@ -207,3 +207,14 @@ def test_no_module_outside_the_plants_keys_on_a_plant_id():
                  for line, pid in plant_id_literals(path.read_text(encoding="utf-8"), ids)
                  if (name, pid) not in PLANT_ID_LITERALS_ALLOWED]
     assert offenders == [], "key the behaviour on a Plant field instead: " + ", ".join(offenders)
+
+
+def test_only_the_default_plants_old_view_imports_a_plant_module():
+    """A plant's constants reach the stages on the Plant value; treegen/plant.py, InvertedPendulum-v5's view under
+    its old names, is the one module outside treegen/plants/ that imports one (docs/ARCHITECTURE.md)."""
+    plant_modules = {name for name, path in modules().items()
+                     if name.startswith("treegen.plants.") and "\nPLANT = " in path.read_text(encoding="utf-8")}
+    assert "treegen.plants.inverted_pendulum" in plant_modules and "treegen.plants.base" not in plant_modules
+    offenders = sorted(f"{name} imports {sorted(t & plant_modules)}" for name, t in import_graph().items()
+                       if t & plant_modules and not name.startswith("treegen.plants") and name != "treegen.plant")
+    assert offenders == []
