@@ -99,7 +99,8 @@ def test_certify_names_the_plant_it_has_no_dynamics_for(capsys, tmp_path):
     from pathlib import Path
 
     swimmer = Path(__file__).parents[1] / "docs" / "results-plants" / "trees" / "Swimmer-v5.json"
-    one_line_error(capsys, ["certify", swimmer], "no dynamics for certificates for plant Swimmer-v5")
+    one_line_error(capsys, ["certify", swimmer], "no dynamics for certificates for plant Swimmer-v5",
+                   "it has no rest state to hold")
 
 
 def test_a_tree_that_cannot_hold_idp_is_not_certified_on_its_sampled_w_spec(capsys, tmp_path):

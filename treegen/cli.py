@@ -755,8 +755,8 @@ def _run_certify(a) -> int:
         the_plant = resolve_plant(a.plant, tree_mod.load(a.tree), str(a.tree))
         name = the_plant.spec("certify")
         if name is None:
-            raise TreegenError(f"no dynamics for certificates for plant {the_plant.id} yet (no certify spec ships "
-                               f"for it); give --spec")
+            why = the_plant.certify.reason or "no certify spec ships for it"
+            raise TreegenError(f"no dynamics for certificates for plant {the_plant.id} yet ({why}); give --spec")
         from treegen import resources
 
         spec = resources.spec_file(name)
