@@ -204,7 +204,8 @@ def _certify_spec(the_plant) -> tuple[Path | None, str]:
         return resources.spec_file(CERTIFY_SPEC), ""
     if the_plant.dynamics is None:  # a sampled W (Plant.certify "linearised") is not what the pipeline holds trees to
         why = f": {the_plant.certify.reason}" if the_plant.certify.reason else ""
-        return None, f"plant {the_plant.id} has no analytic dynamics (Plant.dynamics) to certify the closed loop on{why}"
+        return None, (f"plant {the_plant.id} has no analytic dynamics (Plant.dynamics) to certify the closed loop "
+                      f"on{why}")
     name = the_plant.spec("certify")
     if name is None:
         return None, f"plant {the_plant.id} names no certify spec"

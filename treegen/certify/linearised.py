@@ -2,9 +2,10 @@
 upright rest state, with the disturbance bound W estimated by sampling MuJoCo's residuals. Sampled W, not proved.
 
 The certified loop is x+ = A x + B u(x) + c + w with u the tree on a stand-in observation that is affine in the state
-(sin theta read as theta, cos theta as 1): the plant's own `Plant.certify.linearisation`, as a certify/pieces.StateMap. w(x) = mj_step(x, tree(obs(x))) - (A x + B u(x)
-+ c) carries both MuJoCo's nonlinearity and the stand-in's error; W is its sampled maximum times the safety factor
-(certify/model.estimate_errors), so every result holds only if every residual lies in that W, which is not proved.
+(sin theta read as theta, cos theta as 1): the plant's own `Plant.certify.linearisation`, read as a
+certify/pieces.StateMap. w(x) = mj_step(x, tree(obs(x))) - (A x + B u(x) + c) carries both MuJoCo's nonlinearity
+and the stand-in's error; W is its sampled maximum times the safety factor (certify/model.estimate_errors), so
+every result holds only if every residual lies in that W, which is not proved.
 The ellipsoid proof itself is certify/invariant.py's, the one the InvertedPendulum certificates use.
 """
 

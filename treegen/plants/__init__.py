@@ -12,9 +12,9 @@ from treegen.errors import TreegenError
 from treegen.plants.base import (ActionSpace, Anchor, Feature, MujocoSteps, PerturbationAxis, Plant, Signal,
                                  box_action, discrete_action)
 
-__all__ = ["ActionSpace", "Anchor", "Feature", "MujocoSteps", "PerturbationAxis", "Plant", "Signal", "box_action", "discrete_action",
-           "DEFAULT_PLANT", "get", "ids", "registered", "register", "resolve", "check_same", "check_tree_actions",
-           "tree_actions"]
+__all__ = ["ActionSpace", "Anchor", "Feature", "MujocoSteps", "PerturbationAxis", "Plant", "Signal", "box_action",
+           "discrete_action", "DEFAULT_PLANT", "get", "ids", "registered", "register", "resolve", "check_same",
+           "check_tree_actions", "tree_actions"]
 
 DEFAULT_PLANT = "InvertedPendulum-v5"
 

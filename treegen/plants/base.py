@@ -13,6 +13,7 @@ from treegen.plants.dynamics import EQUATIONS, LINEARISED, MUJOCO, NONE, Certify
 UNSTATED = ("none is stated for it (a plant TOML file cannot state equations or a linearisation; a module:factory "
             "plant can, as Plant.dynamics or Plant.certify)")
 
+
 @dataclass(frozen=True)
 class Signal:
     """One observation entry: its name (a C identifier), unit and typical range (for plots and spec sampling)."""
