@@ -41,3 +41,59 @@ def test_the_plants_paragraph_is_the_committed_grid():
     r = row("Pendulum")
     assert f"Pendulum's {r['tree']['leaves']}-leaf tree returns {r['tree']['mean_return']:.1f} against " \
            f"{r['teacher']['mean_return']:.1f}" in para
+
+
+def _teacher_json(plant_id):
+    import json
+    return json.loads((ROOT / "treegen" / "data" / "teachers" / plant_id / "teacher.json").read_text())
+
+
+def _decimals(text: str) -> int:
+    return len(text.split(".")[1]) if "." in text else 0
+
+
+def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
+    """Each row of the README's plants table: the plant's observation and action sizes, and the mean, min and
+    threshold it quotes for the shipped teacher, as the registry and that teacher's teacher.json hold them."""
+    import re
+
+    from treegen import plants
+    readme = (ROOT / "README.md").read_text()
+    table = readme[readme.index("| plant | observation | action |"):readme.index("Every teacher's 100 evaluation")]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:] if line.strip()]
+    assert len(rows) == len(plants.registered())
+    for name, obs, action, teacher in rows:
+        plant = plants.get(name.split()[0])
+        space = plant.action
+        size = len(space.labels) if space.kind == "discrete" else len(space.names)
+        assert (int(obs), action) == (len(plant.observation), f"{space.kind.capitalize()} {size}"), name
+        if plant.id == "InvertedPendulum-v5":
+            continue
+        ev = _teacher_json(plant.id)["evaluation"]
+        for key in ("mean", "min"):
+            quoted = re.search(rf"\b{key} (-?[0-9.]+)", teacher)
+            if quoted:
+                text = quoted.group(1).rstrip(".")
+                assert text == f"{ev[key + '_return']:.{_decimals(text)}f}", (name, key)
+        assert ("**not solved** (" in teacher) == (ev["threshold_met"] is False), name
+        if ev["threshold_met"] is False:
+            assert re.search(r"\*\*not solved\*\* \(([0-9.]+)", teacher).group(1) == f"{ev['reward_threshold']:g}"
+
+
+def test_the_teachers_table_is_each_teacher_json():
+    """docs/TEACHERS.md's table: steps, seed, wall time, mean / min and the threshold of each shipped teacher."""
+    text = (ROOT / "docs" / "TEACHERS.md").read_text()
+    table = text[text.index("| plant | teacher | steps |"):text.index("Rerun an oracle with")]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:] if line.strip()]
+    assert len(rows) == 8
+    for plant_id, _, steps, seed, wall, returns, solved in rows:
+        meta = _teacher_json(plant_id)
+        ev = meta["evaluation"]
+        seconds = meta.get("train_seconds")
+        mean, low = returns.split(" / ")
+        assert (int(steps), seed, wall) == (meta["steps"], "-" if meta["seed"] is None else str(meta["seed"]),
+                                            "-" if seconds is None else f"{int(seconds + 0.5)} s"), plant_id
+        assert (mean, low) == (f"{ev['mean_return']:.{_decimals(mean)}f}", f"{ev['min_return']:.{_decimals(low)}f}")
+        threshold = ev["reward_threshold"]
+        assert solved == ("(none)" if threshold is None else
+                          f"{'yes' if ev['threshold_met'] else 'no'} ({threshold:g})"), plant_id
