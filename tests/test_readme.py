@@ -97,3 +97,20 @@ def test_the_teachers_table_is_each_teacher_json():
         threshold = ev["reward_threshold"]
         assert solved == ("(none)" if threshold is None else
                           f"{'yes' if ev['threshold_met'] else 'no'} ({threshold:g})"), plant_id
+
+
+def test_the_export_size_table_is_the_round1_trees_c_today(tmp_path):
+    """The README's m2cgen table: treegen's C for tests/data/round1_tree.json, at each comments level, in bytes
+    and as a ratio to m2cgen's row."""
+    import re
+
+    from treegen.export import export
+    readme = (ROOT / "README.md").read_text()
+    m2cgen = int(re.search(r"\| m2cgen 0\.10 `export_to_c` \| ([\d,]+) B \|", readme).group(1).replace(",", ""))
+    for level, label in (("minimal", r"treegen, default \(`--comments minimal`\)"),
+                         ("rules", r"treegen `--comments rules` \(the old default, re-indented\)")):
+        size, ratio = re.search(rf"\| {label} \| ([\d,]+) B \(([\d.]+)x\) \|", readme).groups()
+        source = next(p for p in export(ROOT / "tests" / "data" / "round1_tree.json", "c", tmp_path / level,
+                                        comments=level) if p.suffix == ".c")
+        assert int(size.replace(",", "")) == source.stat().st_size, level
+        assert ratio == f"{source.stat().st_size / m2cgen:.2f}", level
