@@ -114,3 +114,16 @@ def test_the_export_size_table_is_the_round1_trees_c_today(tmp_path):
                                         comments=level) if p.suffix == ".c")
         assert int(size.replace(",", "")) == source.stat().st_size, level
         assert ratio == f"{source.stat().st_size / m2cgen:.2f}", level
+
+
+def test_the_default_tree_row_is_generated_metrics():
+    """The README's evaluate table: the default tree's row is generated/metrics.json (the run that wrote the tree)."""
+    import json
+    readme = (ROOT / "README.md").read_text()
+    row = next(line for line in readme.splitlines() if line.startswith("| default tree (from LQR) |"))
+    success, ret, theta, x, switches, depth, leaves = [c.strip() for c in row.strip("|").split("|")][1:]
+    m = json.loads((ROOT / "generated" / "metrics.json").read_text())["tree"]
+    assert success == f"{m['success_rate']:.0%}" and ret == f"{m['mean_return']:g}"
+    assert theta == f"{m['max_abs_theta']:.2g}" and x == f"{m['max_abs_x']:.2g}"
+    assert switches == f"{m['sign_switches_per_s']:.2g} ({m['sign_switches_per_s_deadband']:.1f})"
+    assert (int(depth), int(leaves)) == (m["depth"], m["leaves"])
