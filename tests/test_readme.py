@@ -127,3 +127,20 @@ def test_the_default_tree_row_is_generated_metrics():
     assert theta == f"{m['max_abs_theta']:.2g}" and x == f"{m['max_abs_x']:.2g}"
     assert switches == f"{m['sign_switches_per_s']:.2g} ({m['sign_switches_per_s_deadband']:.1f})"
     assert (int(depth), int(leaves)) == (m["depth"], m["leaves"])
+
+
+def test_the_shipped_teacher_paragraph_is_its_teacher_json():
+    """"solved InvertedPendulum-v5 at N steps in S s of one CPU core (W of them random warm-up" and the folder's
+    size, as treegen/data/teacher holds them."""
+    import json
+    import re
+    readme = (ROOT / "README.md").read_text()
+    folder = ROOT / "treegen" / "data" / "teacher"
+    meta = json.loads((folder / "teacher.json").read_text())
+    steps, seconds, warmup = re.search(r"solved InvertedPendulum-v5 at ([\d,]+) steps in (\d+) s of one CPU core "
+                                       r"\(([\d,]+) of them random warm-up", readme).groups()
+    assert meta["solved"] and int(steps.replace(",", "")) == meta["steps"]
+    assert int(seconds) == round(meta["train_seconds"])
+    assert int(warmup.replace(",", "")) == meta["config"]["learning_starts"]
+    kb = int(re.search(r"`treegen/data/teacher/` \((\d+) KB", readme).group(1))
+    assert kb == round(sum(p.stat().st_size for p in folder.iterdir()) / 1000, -1)
