@@ -5,7 +5,7 @@ states) at equal depth, and the leaves each needs.
     python bench/bench_vector_partition.py [--depth 3] [--samples 20000] [--seed 0]
 
 By default the teacher is synthetic: u = tanh(W x + 0.5 sin(V x)) with seeded W, V, so the three torques share
-some structure and differ in the rest. `--shipped` labels the states the shipped Hopper TD3 teacher visits instead
+some structure and differ in the rest. `--shipped` labels the states the shipped Hopper teacher visits instead
 (its own episodes, half for fitting and half held out), which is the comparison on a trained policy.
 
     python bench/bench_vector_partition.py --shipped [--depth 5] [--episodes 20]
