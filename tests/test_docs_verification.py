@@ -84,3 +84,12 @@ def test_the_certified_thresholds_cited_are_the_shipped_trees(name):
         replayers.close()
     assert res["verdict"] == "proved" and repr(res["threshold"]["certified"]) in VERIFICATION
     assert ("no witness or gap" in VERIFICATION) == (res["threshold"].get("witness") is None)
+
+
+def test_the_c_products_cited_are_the_shipped_c():
+    """Every `rounded(COEFFICIENT * INPUT)` docs/VERIFICATION.md quotes is in the exported generated/ C."""
+    source = (GENERATED / "c" / "treegen_controller.c").read_text()
+    cited = re.findall(r"rounded\((-?[0-9][0-9.e-]* \* \w+)\)", VERIFICATION)
+    assert cited
+    for product in cited:
+        assert f"rounded({product})" in source, product
