@@ -211,3 +211,38 @@ def test_results_md_holds_the_committed_plants_table():
     builtin = {pid for pid in plants.ids() if plants.get(pid).source == "builtin"}
     assert {r["plant"] for r in doc["rows"]} == builtin  # one row per registered plant
     assert md in (ROOT / "docs" / "RESULTS.md").read_text()
+
+
+def test_results_md_targets_table_quotes_the_committed_plants_rows():
+    """docs/RESULTS.md's issue-21 targets table: each row's leaves, tree mean, teacher mean and tree/teacher
+    percentage are its plants.json row's."""
+    import re
+
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    table = text[text.index("| plant | target | this table | met? |"):text.index("- **Recipes were chosen on other seeds.**")]
+    rows = {r["plant"]: r for r in json.loads((ROOT / "docs" / "results-plants" / "plants.json").read_text())["rows"]}
+
+    def same(quoted, value):
+        return quoted == f"{value:.{len(quoted.split('.')[1]) if '.' in quoted else 0}f}"
+
+    lines = [line for line in table.splitlines()[2:] if line.strip()]
+    assert len(lines) == len(rows)
+    for line in lines:
+        plant_id, _, cell, _ = [c.strip() for c in line.strip("|").split("|")]
+        r = rows[plant_id.split(",")[0]]
+        if plant_id.startswith("InvertedPendulum-v5"):  # the TD3 row of this table, then the ARS path's own page
+            chatter, margin, teacher_margin = re.search(
+                r"TD3 \(this table\): \d+ leaves, .*?, but ([\d.]+) switches/s and a push margin of ([\d.]+) rad/s "
+                r"\(the teacher's ([\d.]+)\)", cell).groups()
+            assert same(chatter, r["tree"]["chatter"]["force"])
+            assert (float(margin), float(teacher_margin)) == (r["robustness"]["push"]["tree"],
+                                                               r["robustness"]["push"]["teacher"])
+            continue
+        leaves, tree_mean = re.match(r"(\d+) leaves, (-?[\d.]+)", cell).groups()
+        assert int(leaves) == r["tree"]["leaves"] and same(tree_mean, r["tree"]["mean_return"]), plant_id
+        teacher = re.search(r"(?:teacher|against) (-?[\d.]+)", cell)
+        if teacher:
+            assert same(teacher.group(1), r["teacher"]["mean_return"]), plant_id
+        share = re.search(r"\(([\d.]+)%\)", cell)
+        if share and teacher:
+            assert same(share.group(1), 100 * r["tree"]["mean_return"] / r["teacher"]["mean_return"]), plant_id
