@@ -52,6 +52,12 @@ def _decimals(text: str) -> int:
     return len(text.split(".")[1]) if "." in text else 0
 
 
+def _table_rows(text: str, header: str, after: str) -> list[list[str]]:
+    """The cells of the markdown table that starts at `header`, up to `after`."""
+    table = text[text.index(header):text.index(after)]
+    return [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:] if line.strip()]
+
+
 def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
     """Each row of the README's plants table: the plant's observation and action sizes, and the mean, min and
     threshold it quotes for the shipped teacher, as the registry and that teacher's teacher.json hold them."""
@@ -59,8 +65,7 @@ def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
 
     from treegen import plants
     readme = (ROOT / "README.md").read_text()
-    table = readme[readme.index("| plant | observation | action |"):readme.index("Every teacher's 100 evaluation")]
-    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:] if line.strip()]
+    rows = _table_rows(readme, "| plant | observation | action |", "Every teacher's 100 evaluation")
     assert len(rows) == len(plants.registered())
     for name, obs, action, teacher in rows:
         plant = plants.get(name.split()[0])
@@ -83,8 +88,7 @@ def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
 def test_the_teachers_table_is_each_teacher_json():
     """docs/TEACHERS.md's table: steps, seed, wall time, mean / min and the threshold of each shipped teacher."""
     text = (ROOT / "docs" / "TEACHERS.md").read_text()
-    table = text[text.index("| plant | teacher | steps |"):text.index("Rerun an oracle with")]
-    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:] if line.strip()]
+    rows = _table_rows(text, "| plant | teacher | steps |", "Rerun an oracle with")
     assert len(rows) == 8
     for plant_id, _, steps, seed, wall, returns, solved in rows:
         meta = _teacher_json(plant_id)
