@@ -48,8 +48,9 @@ def _teacher_json(plant_id):
     return json.loads((ROOT / "treegen" / "data" / "teachers" / plant_id / "teacher.json").read_text())
 
 
-def _decimals(text: str) -> int:
-    return len(text.split(".")[1]) if "." in text else 0
+def _same(quoted: str, value: float) -> bool:
+    """A number as the docs print it: `value` rounded to as many decimals as `quoted` shows."""
+    return quoted == f"{value:.{len(quoted.split('.')[1]) if '.' in quoted else 0}f}"
 
 
 def _table_rows(text: str, header: str, after: str) -> list[list[str]]:
@@ -79,7 +80,7 @@ def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
             quoted = re.search(rf"\b{key} (-?[0-9.]+)", teacher)
             if quoted:
                 text = quoted.group(1).rstrip(".")
-                assert text == f"{ev[key + '_return']:.{_decimals(text)}f}", (name, key)
+                assert _same(text, ev[key + "_return"]), (name, key)
         assert ("**not solved** (" in teacher) == (ev["threshold_met"] is False), name
         if ev["threshold_met"] is False:
             assert re.search(r"\*\*not solved\*\* \(([0-9.]+)", teacher).group(1) == f"{ev['reward_threshold']:g}"
@@ -97,7 +98,7 @@ def test_the_teachers_table_is_each_teacher_json():
         mean, low = returns.split(" / ")
         assert (int(steps), seed, wall) == (meta["steps"], "-" if meta["seed"] is None else str(meta["seed"]),
                                             "-" if seconds is None else f"{int(seconds + 0.5)} s"), plant_id
-        assert (mean, low) == (f"{ev['mean_return']:.{_decimals(mean)}f}", f"{ev['min_return']:.{_decimals(low)}f}")
+        assert _same(mean, ev["mean_return"]) and _same(low, ev["min_return"]), plant_id
         threshold = ev["reward_threshold"]
         assert solved == ("(none)" if threshold is None else
                           f"{'yes' if ev['threshold_met'] else 'no'} ({threshold:g})"), plant_id
@@ -120,17 +121,24 @@ def test_the_export_size_table_is_the_round1_trees_c_today(tmp_path):
         assert ratio == f"{source.stat().st_size / m2cgen:.2f}", level
 
 
-def test_the_default_tree_row_is_generated_metrics():
-    """The README's evaluate table: the default tree's row is generated/metrics.json (the run that wrote the tree)."""
+def test_the_evaluate_table_rows_are_the_trees_metrics():
+    """The README's evaluate table: the default tree's row is generated/metrics.json (the run that wrote the tree),
+    the round-1 row the metrics its tree file carries (tests/data/round1_tree.json)."""
     import json
+    import re
     readme = (ROOT / "README.md").read_text()
-    row = next(line for line in readme.splitlines() if line.startswith("| default tree (from LQR) |"))
-    success, ret, theta, x, switches, depth, leaves = [c.strip() for c in row.strip("|").split("|")][1:]
-    m = json.loads((ROOT / "generated" / "metrics.json").read_text())["tree"]
-    assert success == f"{m['success_rate']:.0%}" and ret == f"{m['mean_return']:g}"
-    assert theta == f"{m['max_abs_theta']:.2g}" and x == f"{m['max_abs_x']:.2g}"
-    assert switches == f"{m['sign_switches_per_s']:.2g} ({m['sign_switches_per_s_deadband']:.1f})"
-    assert (int(depth), int(leaves)) == (m["depth"], m["leaves"])
+    for label, metrics in (
+            ("default tree (from LQR)", json.loads((ROOT / "generated" / "metrics.json").read_text())["tree"]),
+            ("round-1 default (from TD3, 128 constant leaves)",
+             json.loads((ROOT / "tests" / "data" / "round1_tree.json").read_text())["provenance"]["metrics"])):
+        row = next(line for line in readme.splitlines() if line.startswith(f"| {label} |"))
+        success, ret, theta, x, switches, depth, leaves = [c.strip() for c in row.strip("|").split("|")][1:]
+        raw, deadband = re.fullmatch(r"([\d.]+) \(([\d.]+)\)", switches).groups()
+        assert success == f"{metrics['success_rate']:.0%}" and ret == f"{metrics['mean_return']:g}", label
+        assert _same(theta, metrics["max_abs_theta"]) and _same(x, metrics["max_abs_x"]), label
+        assert _same(raw, metrics["sign_switches_per_s"]), label
+        assert _same(deadband, metrics["sign_switches_per_s_deadband"]), label
+        assert (int(depth), int(leaves)) == (metrics["depth"], metrics["leaves"]), label
 
 
 def test_the_shipped_teacher_paragraph_is_its_teacher_json():
