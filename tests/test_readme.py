@@ -84,6 +84,16 @@ def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
         assert ("**not solved** (" in teacher) == (ev["threshold_met"] is False), name
         if ev["threshold_met"] is False:
             assert re.search(r"\*\*not solved\*\* \(([0-9.]+)", teacher).group(1) == f"{ev['reward_threshold']:g}"
+        if "`kind: tree`" in teacher:  # an oracle's law file: its size as the row states it
+            from treegen import tree as tree_mod
+            law = tree_mod.load(ROOT / "treegen" / "data" / "teachers" / plant.id / "law.json")
+            words = {"one": 1, "two": 2}
+            size = re.search(r"`kind: tree`, (\w+) (nodes|split|affine leaf|constant leaves)", teacher)
+            count, what = words.get(size.group(1)) or int(size.group(1)), size.group(2)
+            assert count == {"nodes": len(law.nodes), "split": len(law.nodes) - len(law.leaves),
+                             "affine leaf": len(law.leaves), "constant leaves": len(law.leaves)}[what], name
+            assert what != "affine leaf" or all(nd.is_affine for nd in law.leaves), name
+            assert what != "constant leaves" or not any(nd.is_affine for nd in law.leaves), name
 
 
 def test_the_teachers_table_is_each_teacher_json():
