@@ -1,4 +1,5 @@
-"""The README's install and test commands are exactly the ones CI runs."""
+"""The README's install and test commands are exactly the ones CI runs, and the numbers the README and docs/ quote
+are the committed files' that produced them."""
 
 from pathlib import Path
 
@@ -166,3 +167,20 @@ def test_the_shipped_teacher_paragraph_is_its_teacher_json():
     assert int(warmup.replace(",", "")) == meta["config"]["learning_starts"]
     kb = int(re.search(r"`treegen/data/teacher/` \((\d+) KB", readme).group(1))
     assert kb == round(sum(p.stat().st_size for p in folder.iterdir()) / 1000, -1)
+
+
+def test_the_learned_teacher_page_is_its_teacher_json():
+    """docs/LEARNED_TEACHER.md's training command, steps, times and gains are the ARS teacher.json's."""
+    import json
+    import re
+    text = (ROOT / "docs" / "LEARNED_TEACHER.md").read_text()
+    meta = _teacher_json("InvertedPendulum-v5-ars")
+    block = text[text.index("```sh\n") + 6:text.index("treegen pipeline --oracle ars --out out/ars")]
+    command, comment = block.split("#", 1)
+    assert " ".join(command.replace("\\\n", " ").split()[4:]) == meta["command"]  # after OMP_NUM_THREADS=1 nice -n 5
+    steps, wall, cpu = re.search(r"([\d,]+) steps, (\d+) s wall, (\d+) s CPU", comment).groups()
+    assert (int(steps.replace(",", "")), int(wall), int(cpu)) == \
+        (meta["steps"], round(meta["train_seconds"]), round(meta["train_cpu_seconds"]))
+    row = next(line for line in text.splitlines() if line.startswith("| ARS teacher ("))
+    gains = row.split("|")[2].split(",")
+    assert len(gains) == 4 and all(_same(g.strip(), k) for g, k in zip(gains, meta["gains"]))
