@@ -184,3 +184,19 @@ def test_the_learned_teacher_page_is_its_teacher_json():
     row = next(line for line in text.splitlines() if line.startswith("| ARS teacher ("))
     gains = row.split("|")[2].split(",")
     assert len(gains) == 4 and all(_same(g.strip(), k) for g, k in zip(gains, meta["gains"]))
+
+
+def test_the_plants_page_quotes_treegen_plants():
+    """docs/PLANTS.md's `treegen plants` transcript: each line that names one plant is that plant's summary (with
+    "..." standing for a run of its observation names)."""
+    import re
+
+    from treegen import plants
+    text = (ROOT / "docs" / "PLANTS.md").read_text()
+    block = text[text.index("$ treegen plants"):].split("```")[0].splitlines()[1:]
+    quoted = [line for line in block if re.match(r"[\w-]+: obs \d+", line)]
+    assert len(quoted) >= 4
+    for line in quoted:
+        summary = plants.get(line.split(":")[0]).summary()
+        head, _, tail = line.partition("...")
+        assert summary == line if not tail else (summary.startswith(head) and summary.endswith(tail)), line
