@@ -1,6 +1,8 @@
 """The README's install and test commands are exactly the ones CI runs, and the numbers the README and docs/ quote
 are the committed files' that produced them."""
 
+import json
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,7 +47,6 @@ def test_the_plants_paragraph_is_the_committed_grid():
 
 
 def _teacher_json(plant_id):
-    import json
     return json.loads((ROOT / "treegen" / "data" / "teachers" / plant_id / "teacher.json").read_text())
 
 
@@ -63,7 +64,6 @@ def _table_rows(text: str, header: str, after: str) -> list[list[str]]:
 def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
     """Each row of the README's plants table: the plant's observation and action sizes, and the mean, min and
     threshold it quotes for the shipped teacher, as the registry and that teacher's teacher.json hold them."""
-    import re
 
     from treegen import plants
     readme = (ROOT / "README.md").read_text()
@@ -118,7 +118,6 @@ def test_the_teachers_table_is_each_teacher_json():
 def test_the_export_size_table_is_the_round1_trees_c_today(tmp_path):
     """The README's m2cgen table: treegen's C for tests/data/round1_tree.json, at each comments level, in bytes
     and as a ratio to m2cgen's row."""
-    import re
 
     from treegen.export import export
     readme = (ROOT / "README.md").read_text()
@@ -135,8 +134,6 @@ def test_the_export_size_table_is_the_round1_trees_c_today(tmp_path):
 def test_the_evaluate_table_rows_are_the_trees_metrics():
     """The README's evaluate table: the default tree's row is generated/metrics.json (the run that wrote the tree),
     the round-1 row the metrics its tree file carries (tests/data/round1_tree.json)."""
-    import json
-    import re
     readme = (ROOT / "README.md").read_text()
     for label, metrics in (
             ("default tree (from LQR)", json.loads((ROOT / "generated" / "metrics.json").read_text())["tree"]),
@@ -155,8 +152,6 @@ def test_the_evaluate_table_rows_are_the_trees_metrics():
 def test_the_shipped_teacher_paragraph_is_its_teacher_json():
     """"solved InvertedPendulum-v5 at N steps in S s of one CPU core (W of them random warm-up" and the folder's
     size, as treegen/data/teacher holds them."""
-    import json
-    import re
     readme = (ROOT / "README.md").read_text()
     folder = ROOT / "treegen" / "data" / "teacher"
     meta = json.loads((folder / "teacher.json").read_text())
@@ -171,8 +166,6 @@ def test_the_shipped_teacher_paragraph_is_its_teacher_json():
 
 def test_the_learned_teacher_page_is_its_teacher_json():
     """docs/LEARNED_TEACHER.md's training command, steps, times and gains are the ARS teacher.json's."""
-    import json
-    import re
     text = (ROOT / "docs" / "LEARNED_TEACHER.md").read_text()
     meta = _teacher_json("InvertedPendulum-v5-ars")
     block = text[text.index("```sh\n") + 6:text.index("treegen pipeline --oracle ars --out out/ars")]
@@ -189,7 +182,6 @@ def test_the_learned_teacher_page_is_its_teacher_json():
 def test_the_plants_page_quotes_treegen_plants():
     """docs/PLANTS.md's `treegen plants` transcript: each line that names one plant is that plant's summary (with
     "..." standing for a run of its observation names)."""
-    import re
 
     from treegen import plants
     text = (ROOT / "docs" / "PLANTS.md").read_text()
