@@ -192,3 +192,12 @@ def test_the_plants_page_quotes_treegen_plants():
         summary = plants.get(line.split(":")[0]).summary()
         head, _, tail = line.partition("...")
         assert summary == line if not tail else (summary.startswith(head) and summary.endswith(tail)), line
+
+
+def test_the_default_trees_oracle_is_the_one_quoted():
+    """The README's Q and R and docs/RESULTS.md's oracle hash are those generated/tree.json was distilled from."""
+    teacher = json.loads((ROOT / "generated" / "tree.json").read_text())["provenance"]["teacher"]
+    q = ", ".join(f"{v:g}" for v in teacher["config"]["q"])
+    assert f"oracle (Q = diag({q}), R = {teacher['config']['r']:g}," in (ROOT / "README.md").read_text()
+    quoted = re.search(r"all three kernels give oracle `([0-9a-f]+)\.\.\.`", (ROOT / "docs" / "RESULTS.md").read_text())
+    assert teacher["sha256"].startswith(quoted.group(1)) and len(quoted.group(1)) >= 8
