@@ -68,7 +68,7 @@ def test_the_plants_table_is_the_registry_and_the_shipped_teachers():
     from treegen import plants
     readme = (ROOT / "README.md").read_text()
     rows = _table_rows(readme, "| plant | observation | action |", "Every teacher's 100 evaluation")
-    assert len(rows) == len(plants.registered())
+    assert len(rows) == sum(p.source == "builtin" for p in plants.registered())  # other tests register their own
     for name, obs, action, teacher in rows:
         plant = plants.get(name.split()[0])
         space = plant.action
