@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg
-from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
+from sklearn.tree import DecisionTreeRegressor
 
 from treegen import tree as tree_mod
 from treegen.sklearn_reader import tree_from_sklearn
@@ -83,9 +83,13 @@ def pendulum() -> Tree:
                          f"h = {a:g} {b:+g} cos theta"})
 
 
+SLIDING_POLES = (0.995, 0.96, 0.8)  # real and apart, so a box of the sliding dynamics' modal coordinates is invariant
+
+
 def cartpole() -> Tree:
-    """An LQR law of the Euler-linearised CartPole-v1, thresholded to push left (0) or right (1): a classifier on
-    the LQR feature -K x, with the plant's own action mapping (the leaf's value is the class index)."""
+    """A sliding surface s = c x of the Euler-linearised CartPole-v1, thresholded: push right (1) iff s > 0.
+    c is Ackermann's formula for sliding surfaces, c = e4' [B AB A^2B A^3B]^-1 p(A), p the cubic whose roots are
+    SLIDING_POLES, so the sliding dynamics have exactly those real poles; c is scaled so c B = -1 per newton."""
     g, mc, mp, l, dt = 9.8, 1.0, 0.1, 0.5, 0.02
     tm = mc + mp
     den = l * (4.0 / 3.0 - mp / tm)
@@ -95,23 +99,17 @@ def cartpole() -> Tree:
     Ac[1, 2] = -mp * l * (g / den) / tm
     Bc = np.array([0, 1 / tm + mp * l / (tm * tm * den), 0, -1 / (tm * den)])
     A, B = np.eye(4) + dt * Ac, (dt * Bc).reshape(4, 1)
-    Q, R = np.diag([1.0, 1.0, 10.0, 1.0]), np.array([[1.0]])
-    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A).ravel()
+    ctrb = np.hstack([np.linalg.matrix_power(A, i) @ B for i in range(4)])
+    p = np.poly(SLIDING_POLES)
+    pA = sum(coef * np.linalg.matrix_power(A, 3 - i) for i, coef in enumerate(p))
+    c = np.linalg.solve(ctrb.T, np.eye(4)[3]) @ pA
+    c = -c / float(c @ B[:, 0])
     names = ("x", "x_dot", "theta", "theta_dot")
-    rng = np.random.default_rng(SEED)
-    X = rng.uniform([-2.4, -3, -0.21, -3], [2.4, 3, 0.21, 3], size=(20000, 4))
-    u = -(X @ K)
-    y = (u > 0).astype(int)
-    model = DecisionTreeClassifier(max_depth=1, random_state=SEED).fit(u[:, None], y)
-    feature = Feature("lqr_force", tuple((i, float(-k)) for i, k in enumerate(K)))
-    t = tree_from_sklearn(model, [feature], {"oracle": "push right iff the LQR force -K x > 0", "lqr_K": K.tolist(),
-                                            "fit": f"DecisionTreeClassifier(max_depth=1) on -K x, seed {SEED}"},
-                          inputs=names, action=("push", 0.0, 1.0))
-    # the classifier's leaf value is its class distribution's first entry; the leaf holds the class index instead
-    nodes = tuple(nd if not nd.is_leaf else Node(nd.id, value=float(model.classes_[int(np.argmax(
-        model.tree_.value[nd.id, 0]))]), samples=nd.samples) for nd in t.nodes)
-    return Tree(t.inputs, t.features, nodes, t.action_name, t.action_low, t.action_high, t.provenance)
+    feature = Feature("sliding_surface", tuple((i, float(v)) for i, v in enumerate(c)))
+    nodes = (Node(0, feature=0, threshold=0.0, left=1, right=2), Node(1, value=0.0), Node(2, value=1.0))
+    return Tree(names, (feature,), nodes, "push", 0.0, 1.0,
+                {"oracle": "push right iff the sliding surface c x > 0 (Ackermann's formula, real sliding poles "
+                           f"{list(SLIDING_POLES)})", "surface": c.tolist()})
 
 
 def main() -> None:

@@ -91,6 +91,8 @@ def summary_line(res: dict) -> str:
 
 # --- invariant ----------------------------------------------------------------------------------------------
 def certify_invariant(closed: Closed, plant, cert: PlantCertificate, rng):
+    if cert.shape == "sliding":
+        return certify_sliding(closed, plant, cert, rng)
     t0 = time.monotonic()
     work = Work(cert.budget)  # cells checked: the same answer under any machine load
     dyn = plant.dynamics
@@ -130,6 +132,71 @@ def certify_invariant(closed: Closed, plant, cert: PlantCertificate, rng):
                       if E is not None else f"no invariant ellipsoid ({inv.verdict})")
     out["seconds"] = time.monotonic() - t0
     return out, ((E, cert.copies, per, shrink) if proved and not falsified else None)
+
+
+def certify_sliding(closed: Closed, plant, cert: PlantCertificate, rng):
+    """A sliding set (certify/sliding_set.py) proved one-step invariant on cells and inside the limits box; beside
+    it a float search for a state whose successor leaves it, and Gymnasium runs from states on its faces."""
+    from treegen.certify import sliding_set
+
+    t0 = time.monotonic()
+    work = Work(cert.budget)  # cell pieces mapped: the same answer under any machine load
+    dyn = plant.dynamics
+    out = {"name": cert.name, "kind": "invariant", "description": cert.description, "shape": "sliding set: |s| <= "
+           "sigma for the tree's switching function s, a box in the sliding dynamics' modal coordinates",
+           "budget": cert.budget, "margin": cert.margin, "divisions": list(cert.divisions), "copies": [0]}
+    S, res, why = None, None, ""
+    try:
+        S, meta = sliding_set.sliding_set(closed, plant, cert.sigma, cert.radii, cert.margin, rng)
+        out["coordinates"] = meta
+    except TreegenError as e:  # a tree the set does not read (one leaf, complex poles): unknown, not an error
+        why = str(e).removeprefix("sliding set: ")
+    if S is not None:
+        lo, hi = S.extent()
+        if np.any(lo < cert.limits[0]) or np.any(hi > cert.limits[1]):
+            why = "the set is not inside the limits box"
+        else:
+            cex = sliding_set.one_step_counterexample(closed, S, rng)
+            if cex is not None:
+                out["counterexample"], why = cex, "refuted: a float state of the set steps out of it"
+            else:
+                res = sliding_set.prove_invariant(closed, plant, S, cert.divisions, max_depth=cert.max_depth,
+                                                  max_splits=cert.max_splits, work=work)
+                why = "" if res.verdict == "proved" else f"{res.verdict}: a cell's image leaves the set"
+                out["bisections"], out["failing_cell"] = res.depth, res.failing_cell
+    proved = res is not None and res.verdict == "proved"
+    out["work"] = out["cells"] = work.spent
+    out["set"] = S.to_dict(dyn.state_names) if S is not None else None
+    out["verdict"] = "proved" if proved else ("refuted" if "counterexample" in out else "unknown") + f": {why}"
+    fal = _sample_sliding(closed, plant, S, rng) if proved and cert.falsify else None
+    out["falsification"] = fal
+    falsified = bool(fal and fal["failures"])
+    out["outcome"] = ("falsified" if falsified else "certified" if proved else
+                      "refuted" if "counterexample" in out else "unknown")
+    if falsified:
+        out["verdict"] = "FALSIFIED in Gymnasium: a proved invariant set was left (a bug in the equations or the proof)"
+    extent = ", ".join(f"{n} in [{a:.3g}, {b:.3g}]" for n, (a, b) in out["set"]["extent"].items()) if S else ""
+    out["summary"] = ((f"sliding set sigma = {S.half[0]:.4g}, radii {', '.join(f'{v:.4g}' for v in S.half[1:])}: "
+                       f"{extent}; {work.spent} cell pieces" if proved else f"no invariant sliding set ({why})")
+                      if S is not None else f"no sliding set ({why})")
+    out["seconds"] = time.monotonic() - t0
+    return out, ((S, (0,), np.zeros(dyn.dim), None) if proved and not falsified else None)
+
+
+def _sample_sliding(closed, plant, S, rng, n: int = 60, steps: int = 200):
+    """Gymnasium runs from states on the sliding set's faces: every one must stay in it."""
+    d = len(S.half)
+    Z = rng.uniform(-1, 1, size=(n, d))
+    Z[np.arange(n), rng.integers(0, d, size=n)] = rng.choice([-1.0, 1.0], size=n)
+    X0 = (Z * S.half * (1 - 1e-9)) @ np.linalg.inv(S.coords.T).T
+    worst, fails = 0.0, 0
+    for x0 in X0:
+        g = float(S.gauge(np.array(gym_states(plant, closed, x0, steps, stop_at_end=False))).max())
+        worst = max(worst, g)
+        fails += int(g > 1)
+    return {"method": "Gymnasium rollouts from states sampled on the set's faces", "evaluations": n, "steps": steps,
+            "worst_score": worst, "failures": fails, "score": "max over the run of max_i |z_i| / half_i; above 1 "
+                                                              "is a failure"}
 
 
 def _shrink_chain(closed, E: Ellipsoid, cert: PlantCertificate, per, work: Work):
@@ -203,7 +270,8 @@ def certify_reach(closed: Closed, plant, spec: PlantSpec, cert: PlantCertificate
                     "seconds": time.monotonic() - t0, "falsification": None, "sampling": None}
         E, copies, per, shrink = invariants[cert.into]
         into = _inside_any(E, copies, per)
-        inv_meta = {"certificate": cert.into, "r": E.r, "copies": list(copies), "shrink": shrink}
+        inv_meta = {"certificate": cert.into, "copies": list(copies), "shrink": shrink,
+                    **({"r": E.r} if isinstance(E, Ellipsoid) else {"half": E.half.tolist()})}
     cpu0 = time.process_time()
     starts = _initial(s_lo, s_hi, cert.initial_splits)
     outcome = reach_avoid(closed, starts, goal, safe, cert.horizon, into=into, max_depth=cert.max_depth,
@@ -232,8 +300,9 @@ def certify_reach(closed: Closed, plant, spec: PlantSpec, cert: PlantCertificate
            "sample_trajectories": _samples(closed, s_lo, s_hi, goal, safe, cert.horizon, into, rng)}
     if inv_meta is not None:
         E = invariants[cert.into][0]
-        out["joined_invariant_set"] = {"center": E.center.tolist(), "P": E.P.tolist(), "r": E.r,
-                                       "centers": [shifted(E, per, k).center.tolist() for k in copies]}
+        out["joined_invariant_set"] = ({"center": E.center.tolist(), "P": E.P.tolist(), "r": E.r,
+                                        "centers": [shifted(E, per, k).center.tolist() for k in copies]}
+                                       if isinstance(E, Ellipsoid) else E.to_dict(plant.dynamics.state_names))
     # the Gymnasium checks: CMA-ES over the whole start set, uniform samples over the proved boxes
     fal = samp = None
     if cert.falsify and spec.falsify_evaluations:

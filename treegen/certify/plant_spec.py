@@ -24,7 +24,11 @@ _KEYS = {"reach-avoid": _COMMON | {"start", "goal", "safe", "horizon", "into", "
                                    "max_width", "min_proved", "initial_splits", "sets", "generators", "expect_proved",
                                    "reuse", "cell_widths", "max_cells", "cell_fixpoint"},
          "invariant": _COMMON | {"center", "q", "r", "limits", "contains", "grid", "max_depth", "max_splits",
-                                 "scales", "copies", "shrink_to", "shrink_steps"}}
+                                 "scales", "copies", "shrink_to", "shrink_steps", "shape", "margin", "sigma", "radii",
+                                 "divisions"}}
+SHAPES = ("ellipsoid", "sliding")
+_ELLIPSOID_ONLY = ("center", "q", "r", "contains", "grid", "scales", "copies", "shrink_to", "shrink_steps")
+_SLIDING_ONLY = ("margin", "sigma", "radii", "divisions")
 
 
 @dataclass
@@ -63,6 +67,11 @@ class PlantCertificate:
     copies: tuple = (0,)
     shrink_to: tuple | None = None  # invariant: a smaller box (the goal) every trajectory is driven into
     shrink_steps: int = 0
+    shape: str = "ellipsoid"  # invariant: a Riccati ellipsoid, or a sliding set (certify/sliding_set.py)
+    margin: float = 1.02  # sliding: the designed set's factor on every forcing term of its one-step bound
+    sigma: float | None = None  # sliding: the slab's half-width |s| <= sigma (None: designed)
+    radii: tuple | None = None  # sliding: the box's half-widths in the sliding coordinates (None: designed)
+    divisions: tuple = (8, 4, 4, 4)  # sliding: the first grid over the set, per coordinate
 
 
 @dataclass
@@ -179,7 +188,14 @@ def parse(path: Path, data: dict, plant_override=None) -> PlantSpec:
                 cert.into = _get(c, "into", str, None, where, fail)
                 if not any(p.name == cert.into and p.kind == "invariant" for p in spec.certificates):
                     fail(f"{where}: into", f"{cert.into!r} is not an invariant certificate listed before this one")
+        elif c.get("shape") == "sliding":
+            _sliding(c, cert, dyn, where, fail)
         else:
+            if c.get("shape", "ellipsoid") != "ellipsoid":
+                fail(f"{where}: shape", f"{c['shape']!r} is not one of {', '.join(SHAPES)}")
+            bad = [k for k in _SLIDING_ONLY if k in c]
+            if bad:
+                fail(f"{where}: {bad[0]}", 'only a sliding set reads it: add shape = "sliding"')
             d = dyn.dim
             center = c.get("center", [0.0] * d)
             if not _numbers(center, d):
@@ -205,6 +221,32 @@ def parse(path: Path, data: dict, plant_override=None) -> PlantSpec:
             cert.shrink_steps = _int(c, "shrink_steps", 0, 0, MAX_HORIZON, where, fail)
         spec.certificates.append(cert)
     return spec
+
+
+def _sliding(c, cert: PlantCertificate, dyn, where, fail) -> None:
+    """The keys of a sliding set: margin, or sigma and radii given outright; the first grid; the limits box."""
+    bad = [k for k in _ELLIPSOID_ONLY if k in c]
+    if bad:
+        fail(f"{where}: {bad[0]}", "a sliding set does not read it (only an ellipsoid does)")
+    d = dyn.dim
+    cert.shape = "sliding"
+    cert.margin = _num(c, "margin", 1.02, 1.0, 10.0, where, fail)
+    if ("sigma" in c) != ("radii" in c):
+        fail(f"{where}: {'radii' if 'sigma' in c else 'sigma'}", "give sigma and radii together (or neither: then "
+                                                                  "the set is designed with `margin`)")
+    if "sigma" in c:
+        cert.sigma = _num(c, "sigma", None, 1e-12, 1e12, where, fail)
+        radii = c["radii"]
+        if not _numbers(radii, d - 1) or min(radii) <= 0:
+            fail(f"{where}: radii", f"expected {d - 1} positive numbers (the box's half-widths in the sliding "
+                                    "coordinates)")
+        cert.radii = tuple(float(v) for v in radii)
+    div = c.get("divisions", [8, 4, 4, 4][:d] + [4] * (d - 4))
+    if not (isinstance(div, list) and len(div) == d and all(isinstance(v, int) and not isinstance(v, bool)
+                                                             and 1 <= v <= 64 for v in div)):
+        fail(f"{where}: divisions", f"expected {d} whole numbers in 1..64 (the first grid over the set)")
+    cert.divisions = tuple(div)
+    cert.limits = _box(c, "limits", dyn, where, fail, default=(dyn.state_low, dyn.state_high))
 
 
 def _numbers(v, n) -> bool:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from treegen.certify.centred import Undecided
-from treegen.certify.plant_cells import CellAbstraction, Coordinates, _linear, _matmul, _up
+from treegen.certify.plant_cells import CellAbstraction, Coordinates, _matmul, _up, switching_coordinates
 from treegen.certify.plant_reach import Work
 from treegen.errors import TreegenError
 
@@ -51,16 +51,62 @@ class SlidingSet:
                 "extent": {n: [float(a), float(b)] for n, a, b in zip(names, lo, hi)}}
 
 
-def sliding_set(closed, rows, sigma: float, radii) -> SlidingSet:
-    """S from the tree's root split (its feature over the state is T's first row), the spec's rows and half-widths."""
-    tree = closed.tree.tree
-    if tree.nodes[0].is_leaf:
+def sliding_set(closed, plant, sigma: float | None, radii, margin: float, rng) -> tuple[SlidingSet, dict]:
+    """S in the switching coordinates of plant_cells (the root split, then the sliding dynamics' modal basis): the
+    given half-widths, or the designed ones (design below), and what the coordinates are."""
+    if closed.tree.tree.nodes[0].is_leaf:
         raise TreegenError("sliding set: the tree is one leaf; it has no switching function")
-    w, _ = _linear(tree, tree.nodes[0].feature, closed.dyn)
-    T = np.vstack([w, np.asarray(rows, dtype=np.float64)])
-    if abs(np.linalg.det(T)) < 1e-12 * np.prod(np.linalg.norm(T, axis=1)):
-        raise TreegenError("sliding set: the root split's feature and the rows are not independent")
-    return SlidingSet(Coordinates.of(T), np.array([sigma, *radii], dtype=np.float64))
+    try:
+        coords, meta = switching_coordinates(closed, plant)
+    except TreegenError as e:
+        raise TreegenError(f"sliding set: {str(e).removeprefix('cells: ')}") from None
+    if any(abs(p[1]) > 0 for p in meta["sliding_poles"]):
+        raise TreegenError("sliding set: the sliding dynamics have complex poles; a box of modal coordinates needs "
+                           "real ones")
+    if sigma is None:
+        half = design(closed, coords, margin, rng)
+    else:
+        half = np.array([sigma, *radii], dtype=np.float64)
+        if len(half) != len(coords.T):
+            raise TreegenError(f"sliding set: radii: expected {len(coords.T) - 1} numbers")
+    return SlidingSet(coords, half), meta
+
+
+def design(closed, coords: Coordinates, margin: float, rng, rounds: int = 8) -> np.ndarray:
+    """Half-widths from the linearised one-step bound in z, each forcing term times `margin`: the slab sigma >=
+    push + |beta| r + h_s, the box r_i (1 - |lambda_i|) >= |a_i| sigma + sum_j |G_ij| r_j + h_i, where h bounds
+    the nonlinear rest, sampled in floats on the set (its vertices on both sides of s = 0, and random states)."""
+    dyn, T = closed.dyn, coords.T
+    d = len(T)
+    Ti = np.linalg.inv(T)
+    G = np.empty((d, d))
+    for j in range(d):  # central differences of the float step in z, under the first action
+        e = Ti[:, j] * 1e-6
+        G[:, j] = T @ (dyn.float_step(e, [0])[0] - dyn.float_step(-e, [0])[0]) / 2e-6
+    F0 = np.vstack([dyn.float_step(np.zeros(d), [0])[0], dyn.float_step(np.zeros(d), [1])[0]])  # f(0, u)
+    push = float(np.abs(T @ (F0[1] - F0[0]))[0]) / 2
+    lam, a, beta = np.abs(np.diag(G)[1:]), np.abs(G[1:, 0]), np.abs(G[0, 1:])
+    off = np.abs(G[1:, 1:]) - np.diag(lam)
+    if not np.all(lam < 1):
+        raise TreegenError("sliding set: a sliding pole is not inside the unit circle")
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * (d - 1), indexing="ij")).reshape(d - 1, -1).T
+    Z = np.vstack([np.column_stack([np.full(len(corners), side), corners]) for side in (-1.0, -1e-9, 1e-9, 1.0)]
+                  + [rng.uniform(-1, 1, size=(2000, d))])
+    h = np.zeros(d)
+    for _ in range(rounds):
+        sigma, r = push, np.zeros(d - 1)
+        for _ in range(5000):
+            r = margin * (a * sigma + off @ r + h[1:]) / (1 - lam)
+            sigma = margin * (push + beta @ r + h[0])
+        if not (np.isfinite(sigma) and sigma < 1e6):
+            raise TreegenError("sliding set: the designed set grows without bound (the slab's coupling to the "
+                               "sliding dynamics is too strong for this tree)")
+        half = np.concatenate([[sigma], r])
+        X = (Z * half) @ Ti.T
+        act = closed.tree.float_action(dyn.float_observe(X))
+        lin = X @ (Ti @ G @ T).T + F0[act.astype(np.int64)]
+        h = np.max(np.abs((dyn.float_step(X, act) - lin) @ T.T), axis=0)
+    return half
 
 
 @dataclass

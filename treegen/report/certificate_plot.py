@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse, Rectangle
+from matplotlib.patches import Ellipse, Polygon, Rectangle
 
 from treegen.report import plots
 
@@ -70,6 +70,23 @@ def _rect(ax, box: dict, dims, colour, alpha, flat: float, label=None, fill=True
         x0, x1 = x0 - flat, x1 + flat
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour if fill else "none", edgecolor=colour,
                            alpha=alpha, lw=0.4 if fill else 1.2, label=label, ls=ls))
+
+
+def _invariant(ax, s: dict, names, dims, label):
+    """An invariant set: a Riccati ellipsoid, or a sliding set (|T x| <= half) drawn as its exact shadow, the hull of
+    its vertices' projections."""
+    if "P" in s:
+        _ellipse(ax, s["center"], s["P"], s["r"], names, dims, label, s.get("centers"))
+        return
+    from scipy.spatial import ConvexHull
+
+    i, j = names.index(dims[0]), names.index(dims[1])
+    half = np.array(s["half"])
+    signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * len(half), indexing="ij")).reshape(len(half), -1).T
+    V = (signs * half) @ np.linalg.inv(np.array(s["T"])).T
+    pts = V[:, [i, j]]
+    ax.add_patch(Polygon(pts[ConvexHull(pts).vertices], facecolor="none", edgecolor=COLOURS["invariant"], lw=1.5,
+                         label=label))
 
 
 def _ellipse(ax, center, P, r, names, dims, label=None, centers=None):
@@ -132,8 +149,7 @@ def certificate_figure(report: dict, name: str | None = None, dims: tuple[str, s
 def _draw_plant_certificate(ax, report, name, names, dims) -> str:
     cert = next(c for c in report["certificates"] if c["name"] == name)
     if cert["kind"] == "invariant":
-        s = cert["set"]
-        _ellipse(ax, s["center"], s["P"], s["r"], names, dims, "invariant set")
+        _invariant(ax, cert["set"], names, dims, "invariant set")
         return f"{cert['name']} ({cert['outcome']}, {_time(cert)})"
     start = cert["start"]
     flat = 0.01 * max(max(start[d][1] - start[d][0], 1e-9) for d in dims)
@@ -147,7 +163,7 @@ def _draw_plant_certificate(ax, report, name, names, dims) -> str:
         _rect(ax, cert["goal"], dims, COLOURS["goal"], 0.9, flat, "goal set", fill=False)
     inv = cert.get("joined_invariant_set")
     if inv:
-        _ellipse(ax, inv["center"], inv["P"], inv["r"], names, dims, "joined invariant set", inv.get("centers"))
+        _invariant(ax, inv, names, dims, "joined invariant set")
     _trajectories(ax, cert.get("sample_trajectories", []), names, dims, "sample trajectories (the equations)")
     _legend(ax, cert["fractions"])
     return f"{cert['name']} ({cert['outcome']}, {_time(cert)})"
