@@ -90,15 +90,15 @@ def test_the_coordinate_inverse_is_enclosed_exactly():
         for j in range(n):
             exact = M[i][n + j]
             assert abs(exact - Fraction(coords.ti_m[i, j])) <= Fraction(coords.ti_r[i, j])
-    # the committed tree's sliding dynamics: a slow pair whose box norm |a| + |b| exceeds 1, the 0.92 mode
-    (a, b), _, (c, _) = meta["sliding_poles"]
-    assert abs(a) + abs(b) > 1 > abs(c) and 0.99 < a < 0.995 and 0.009 < abs(b) < 0.0095
+    # the committed tree's sliding dynamics: the real poles its surface was placed at, so the box norm is below 1
+    assert [p for p, _ in meta["sliding_poles"]] == pytest.approx([0.995, 0.96, 0.8], abs=1e-9)
+    assert all(q == 0 for _, q in meta["sliding_poles"]) and meta["box_norm"] < 1
 
 
 def _cut_spec(tmp_path, horizon: int) -> Path:
     """The committed cells certificate alone, cut to `horizon` steps, without Gymnasium (the slow test runs it)."""
     text = CP_SPEC.read_text()
-    cert = text[text.index('[[certificate]]\nname = "balance-cells-12"'):].replace("horizon = 12",
+    cert = text[text.index('[[certificate]]\nname = "balance-cells-5"'):].replace("horizon = 5",
                                                                                     f"horizon = {horizon}")
     head = text[: text.index("[[certificate]]")].replace("evaluations = 60", "evaluations = 0")
     spec = tmp_path / "spec.toml"
@@ -127,10 +127,10 @@ def test_the_cells_certificate_first_steps_are_pinned(tmp_path, capsys):
     assert c["outcome"] == "certified" and c["fractions"]["proved"] == 1.0 and c["sets"] == "cells"
     assert c["cells"]["steps_proved_safe"] == 3 and c["cells"]["verdict"] == "safe"
     assert (c["cells"]["start_cells"], c["cells"]["cells"], c["cells"]["cell_images"]) == PINNED_3
-    assert "balance-cells-12: certified" in capsys.readouterr().out
+    assert "balance-cells-5: certified" in capsys.readouterr().out
 
 
-PINNED_3 = (128, 3102, 4177)  # (start cells, most cells in a step, cell images) of the 3-step run
+PINNED_3 = (768, 10402, 10562)  # (start cells, most cells in a step, cell images) of the 3-step run
 
 
 @pytest.mark.parametrize("change,needle", [
@@ -154,7 +154,7 @@ def test_bad_cell_keys_are_one_line_exit_2(tmp_path, capsys, change, needle):
 @pytest.mark.slow
 def test_the_proved_steps_hold_in_gymnasium(tmp_path):
     """The committed spec reruns to its expectations; then 300 starts in the reset box (its 16 corners first) run
-    in Gymnasium's own env.step: none leaves the safe set in the proved 12 steps (nor in 500)."""
+    in Gymnasium's own env.step: none leaves the safe set in the proved 5 steps (nor in 500)."""
     from treegen.certify.plant_run import gym_states
 
     report = tmp_path / "r.json"
@@ -170,6 +170,6 @@ def test_the_proved_steps_hold_in_gymnasium(tmp_path):
         S = np.array(gym_states(plant, closed, x0, 500, env))
         assert len(S) == 501
         g = np.max(np.abs(S[:, [0, 2]]) / [2.4, 0.20943951023931953], axis=1)
-        assert g[:13].max() <= 1 and g.max() <= 1
+        assert g[:6].max() <= 1 and g.max() <= 1
         worst = max(worst, float(g.max()))
     assert worst < 0.5
