@@ -32,9 +32,8 @@ def test_the_analytic_plant_claims_are_their_specs():
     claimed = float(re.search(r"Pendulum's swing-up is ([0-9.]+)% proved", README).group(1))
     assert swing["expect"] == "unknown" and round(100 * swing["expect_proved"], 2) == claimed
     assert spec("certify-pendulum.toml")["top"]["expect"] == "certified"
-    balance = spec("certify-cartpole.toml")["balance-500"]
-    assert balance["expect"] == "unknown" and balance["expect_proved"] == 0.0
-    assert "CartPole's 500 safe steps are `unknown` (0% proved" in README
-    cells = spec("certify-cartpole.toml")["balance-cells-12"]
-    claimed = int(re.search(r"proved safe for its first ([0-9]+) steps \(`balance-cells-12`", README).group(1))
-    assert cells["expect"] == "certified" and cells["horizon"] == claimed and cells["sets"] == "cells"
+    cartpole = spec("certify-cartpole.toml")
+    assert cartpole["sliding"]["expect"] == "certified" and cartpole["sliding"]["shape"] == "sliding"
+    forever = cartpole["balance-forever"]
+    assert forever["expect"] == "certified" and forever["into"] == "sliding"
+    assert "CartPole is **certified for all time**" in README and "(`balance-forever`)" in README
