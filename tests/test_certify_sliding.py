@@ -87,9 +87,7 @@ def test_gymnasium_never_leaves_the_set_and_the_reset_box_reaches_it():
     lo, hi = S.extent()
     assert np.all(hi[[0, 2]] < [X, THETA]) and np.all(lo[[0, 2]] > [-X, -THETA])
     rng = np.random.default_rng(5)
-    Z = rng.uniform(-1, 1, size=(30, 4))
-    Z[np.arange(30), np.arange(30) % 4] = np.where(np.arange(30) % 2, 1.0, -1.0)
-    faces = (Z * S.half * (1 - 1e-9)) @ np.linalg.inv(S.coords.T).T
+    faces = S.sample(rng, 30, faces=True)
     corners = np.array(np.meshgrid(*[[-0.05, 0.05]] * 4)).reshape(4, -1).T
     resets = np.vstack([corners, rng.uniform(-0.05, 0.05, size=(14, 4))])
     env = plant.make_env()

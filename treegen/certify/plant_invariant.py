@@ -173,10 +173,13 @@ def one_step_counterexample(closed: Closed, E: Ellipsoid, rng, n: int = 4000):
     Z[: n // 3] /= np.linalg.norm(Z[: n // 3], axis=1, keepdims=True)
     L = np.linalg.cholesky(np.linalg.inv(E.P / E.r))
     X = E.center + (Z * (1 - 1e-9)) @ L.T
-    X = X[E.gauge(X) <= 1]
-    a = closed.tree.float_action(closed.dyn.float_observe(X))
-    Y = closed.dyn.float_step(X, a)
-    g = E.gauge(Y)
+    return stepping_out(closed, X[E.gauge(X) <= 1], E.gauge)
+
+
+def stepping_out(closed: Closed, X, gauge):
+    """The float state of X whose float successor has the largest gauge above 1 (it leaves the set), or None."""
+    Y = closed.dyn.float_step(X, closed.tree.float_action(closed.dyn.float_observe(X)))
+    g = gauge(Y)
     if np.any(g > 1):
         i = int(np.argmax(g))
         return {"state": X[i].tolist(), "successor": Y[i].tolist(), "successor_gauge": float(g[i])}

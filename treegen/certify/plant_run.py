@@ -146,6 +146,7 @@ def certify_sliding(closed: Closed, plant, cert: PlantCertificate, rng):
            "sigma for the tree's switching function s, a box in the sliding dynamics' modal coordinates",
            "budget": cert.budget, "margin": cert.margin, "divisions": list(cert.divisions), "copies": [0]}
     S, res, why = None, None, ""
+    cpu0 = time.process_time()
     try:
         S, meta = sliding_set.sliding_set(closed, plant, cert.sigma, cert.radii, cert.margin, rng)
         out["coordinates"] = meta
@@ -165,6 +166,7 @@ def certify_sliding(closed: Closed, plant, cert: PlantCertificate, rng):
                 why = "" if res.verdict == "proved" else f"{res.verdict}: a cell's image leaves the set"
                 out["bisections"], out["failing_cell"] = res.depth, res.failing_cell
     proved = res is not None and res.verdict == "proved"
+    out["proof_cpu_seconds"] = time.process_time() - cpu0  # the design, the float search and the cells
     out["work"] = out["cells"] = work.spent
     out["set"] = S.to_dict(dyn.state_names) if S is not None else None
     out["verdict"] = "proved" if proved else ("refuted" if "counterexample" in out else "unknown") + f": {why}"
@@ -185,12 +187,8 @@ def certify_sliding(closed: Closed, plant, cert: PlantCertificate, rng):
 
 def _sample_sliding(closed, plant, S, rng, n: int = 60, steps: int = 200):
     """Gymnasium runs from states on the sliding set's faces: every one must stay in it."""
-    d = len(S.half)
-    Z = rng.uniform(-1, 1, size=(n, d))
-    Z[np.arange(n), rng.integers(0, d, size=n)] = rng.choice([-1.0, 1.0], size=n)
-    X0 = (Z * S.half * (1 - 1e-9)) @ np.linalg.inv(S.coords.T).T
     worst, fails = 0.0, 0
-    for x0 in X0:
+    for x0 in S.sample(rng, n, faces=True):
         g = float(S.gauge(np.array(gym_states(plant, closed, x0, steps, stop_at_end=False))).max())
         worst = max(worst, g)
         fails += int(g > 1)

@@ -13,6 +13,7 @@ import numpy as np
 
 from treegen.certify.centred import Undecided
 from treegen.certify.plant_cells import CellAbstraction, Coordinates, _matmul, _up, switching_coordinates
+from treegen.certify.plant_invariant import stepping_out
 from treegen.certify.plant_reach import Work
 from treegen.errors import TreegenError
 
@@ -37,6 +38,22 @@ class SlidingSet:
     def gauge(self, X) -> np.ndarray:
         """max_i |z_i| / half_i per state (float): above 1 is outside S."""
         return np.max(np.abs(np.atleast_2d(X) @ self.coords.T.T) / self.half, axis=1)
+
+    def sample(self, rng, n: int, faces: bool = False) -> np.ndarray:
+        """n float states uniform in S (a hair inside), or each on a face of it chosen at random."""
+        d = len(self.half)
+        Z = rng.uniform(-1, 1, size=(n, d))
+        if faces:
+            Z[np.arange(n), rng.integers(0, d, size=n)] = rng.choice([-1.0, 1.0], size=n)
+        return (Z * self.half * (1 - 1e-9)) @ np.linalg.inv(self.coords.T).T
+
+    def vertices(self) -> np.ndarray:
+        """The vertices of S's two halves either side of s = 0 (a hair inside): where a nearly affine step on each
+        half has its extremes."""
+        d = len(self.half)
+        corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * (d - 1), indexing="ij")).reshape(d - 1, -1).T
+        Z = np.vstack([np.column_stack([np.full(len(corners), side), corners]) for side in (-1, -1e-9, 1e-9, 1)])
+        return (Z * self.half * (1 - 1e-9)) @ np.linalg.inv(self.coords.T).T
 
     def extent(self):
         """S's hull in the state (outward-rounded)."""
@@ -89,9 +106,7 @@ def design(closed, coords: Coordinates, margin: float, rng, rounds: int = 8) -> 
     off = np.abs(G[1:, 1:]) - np.diag(lam)
     if not np.all(lam < 1):
         raise TreegenError("sliding set: a sliding pole is not inside the unit circle")
-    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * (d - 1), indexing="ij")).reshape(d - 1, -1).T
-    Z = np.vstack([np.column_stack([np.full(len(corners), side), corners]) for side in (-1.0, -1e-9, 1e-9, 1.0)]
-                  + [rng.uniform(-1, 1, size=(2000, d))])
+    Z = rng.uniform(-1, 1, size=(2000, d))
     h = np.zeros(d)
     for _ in range(rounds):
         sigma, r = push, np.zeros(d - 1)
@@ -102,7 +117,7 @@ def design(closed, coords: Coordinates, margin: float, rng, rounds: int = 8) -> 
             raise TreegenError("sliding set: the designed set grows without bound (the slab's coupling to the "
                                "sliding dynamics is too strong for this tree)")
         half = np.concatenate([[sigma], r])
-        X = (Z * half) @ Ti.T
+        X = np.vstack([SlidingSet(coords, half).vertices(), (Z * half) @ Ti.T])
         act = closed.tree.float_action(dyn.float_observe(X))
         lin = X @ (Ti @ G @ T).T + F0[act.astype(np.int64)]
         h = np.max(np.abs((dyn.float_step(X, act) - lin) @ T.T), axis=0)
@@ -179,16 +194,5 @@ def _owner(clo, chi, centres) -> np.ndarray:
 
 def one_step_counterexample(closed, S: SlidingSet, rng, n: int = 20000):
     """A float state in S whose float successor leaves S (S is then not invariant), or None."""
-    d = len(S.half)
-    Z = rng.uniform(-1, 1, size=(n, d))
-    k = rng.integers(0, d, size=n // 2)
-    Z[np.arange(n // 2), k] = np.sign(Z[np.arange(n // 2), k])  # half of them on a face
-    X = (Z * S.half * (1 - 1e-9)) @ np.linalg.inv(S.coords.T).T
-    X = X[S.gauge(X) <= 1]
-    a = closed.tree.float_action(closed.dyn.float_observe(X))
-    Y = closed.dyn.float_step(X, a)
-    g = S.gauge(Y)
-    if np.any(g > 1):
-        i = int(np.argmax(g))
-        return {"state": X[i].tolist(), "successor": Y[i].tolist(), "successor_gauge": float(g[i])}
-    return None
+    X = np.vstack([S.vertices(), S.sample(rng, n // 2, faces=True), S.sample(rng, n - n // 2)])
+    return stepping_out(closed, X[S.gauge(X) <= 1], S.gauge)
