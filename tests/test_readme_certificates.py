@@ -36,4 +36,4 @@ def test_the_analytic_plant_claims_are_their_specs():
     assert cartpole["sliding"]["expect"] == "certified" and cartpole["sliding"]["shape"] == "sliding"
     forever = cartpole["balance-forever"]
     assert forever["expect"] == "certified" and forever["into"] == "sliding"
-    assert "CartPole is **certified for all time**" in README and "(`balance-forever`)" in README
+    assert "CartPole is **certified for all time**" in README and "(`balance-forever`," in README

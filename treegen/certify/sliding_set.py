@@ -110,9 +110,12 @@ def design(closed, coords: Coordinates, margin: float, rng, rounds: int = 8) -> 
     h = np.zeros(d)
     for _ in range(rounds):
         sigma, r = push, np.zeros(d - 1)
-        for _ in range(5000):
-            r = margin * (a * sigma + off @ r + h[1:]) / (1 - lam)
-            sigma = margin * (push + beta @ r + h[0])
+        for _ in range(10000):  # a monotone fixed point: stop where the floats stop moving
+            r_next = margin * (a * sigma + off @ r + h[1:]) / (1 - lam)
+            sigma_next = margin * (push + beta @ r_next + h[0])
+            if sigma_next == sigma and np.array_equal(r_next, r):
+                break
+            sigma, r = sigma_next, r_next
         if not (np.isfinite(sigma) and sigma < 1e6):
             raise TreegenError("sliding set: the designed set grows without bound (the slab's coupling to the "
                                "sliding dynamics is too strong for this tree)")
@@ -130,7 +133,6 @@ class SlidingResult:
     cells: int  # cell pieces mapped (the work)
     depth: int  # the deepest bisection used
     failing_cell: list | None = None  # a z-cell at max_depth whose image leaves S
-    counterexample: dict | None = None
 
 
 def prove_invariant(closed, plant, S: SlidingSet, divisions, *, max_depth: int, max_splits: int,
