@@ -80,6 +80,15 @@ def test_a_slab_narrower_than_the_push_needs_is_not_proved(tmp_path):
     assert res.verdict != "proved"
 
 
+def test_a_set_that_sticks_out_of_the_limits_is_not_proved(tmp_path):
+    spec = _spec(tmp_path, {"limits = { x = [-2.4, 2.4], theta = [-0.20943951023931953, 0.20943951023931953] }":
+                            "limits = { x = [-2.4, 2.4], theta = [-0.1, 0.1] }"})
+    report = tmp_path / "r.json"
+    assert main(["certify", str(CP_TREE), "--spec", str(spec), "--report", str(report)]) == 1
+    (inv,) = json.loads(report.read_text())["certificates"]
+    assert inv["outcome"] == "unknown" and "not inside the limits box" in inv["verdict"] and inv["work"] == 0
+
+
 def test_gymnasium_never_leaves_the_set_and_the_reset_box_reaches_it():
     """Gymnasium's env.step from states on the set's faces stays in it; from the reset box (its 16 corners and
     random states) it is inside within 8 steps, then stays; nothing leaves |x| <= 2.4, |theta| <= 12 deg."""
