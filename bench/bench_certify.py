@@ -7,7 +7,7 @@ each beside its ARCH-COMP AINNCS anchor and that anchor's published time where o
 
 One row per controller and certificate: verdict, seconds, the set's size, the disturbance bound, falsification.
 With --plants the work column counts what each certificate's budget counts: box-steps, zonotope-steps, cells of an
-invariant set, or cell images (`sets = "cells"`, CartPole's balance-cells-12).
+invariant set (cell pieces of a sliding set), or cell images (`sets = "cells"`, CartPole's balance-cells-5).
 """
 
 from __future__ import annotations
