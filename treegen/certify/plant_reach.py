@@ -37,6 +37,7 @@ class Work:
 
 CHUNK = 256  # start boxes propagated together
 REUSE_CHUNK = 128  # with proof reuse: fewer at once, so more of them find the boxes proved before them
+REGION_CHUNK = 2048  # with a reuse region: the boxes whose centres reach the goal at one step, at most this many
 
 
 @dataclass
@@ -146,6 +147,7 @@ class ReachOutcome:
     refuted: list = field(default_factory=list)  # (lo, hi, counterexample state, why)
     unknown: list = field(default_factory=list)  # (lo, hi, why)
     rounds: int = 0
+    lemmas_proved: int = 0  # boxes beyond the start set proved for reuse (reach_avoid's region)
     boxes_propagated: int = 0
     max_steps: int = 0
     stopped: str = ""
@@ -183,75 +185,152 @@ def _cut(closed: Closed, lo, hi, node, scale):
 def reach_avoid(closed: Closed, start: tuple, goal: SetBox, safe: SetBox, horizon: int, *, into=None,
                 max_depth: int = 12, max_boxes: int = 64, max_splits: int = 4, work: Work | None = None,
                 samples: int = 8, rng=None, max_width: float = 0.25, method: str = "box",
-                generators: int = 8, reuse: bool = False) -> ReachOutcome:
+                generators: int = 8, reuse: bool = False, region: tuple | None = None) -> ReachOutcome:
     """Prove, refute or leave unknown each part of the start box (or list of boxes) by adaptive bisection; method
     "box" propagates interval boxes, "zonotope" zonotopes of centred-form steps (plant_zonotope.py).
 
     into: a callable (lo, hi) -> bool per box, the joined invariant set (a box must be inside it and the goal).
     reuse (zonotopes, with a goal): a set inside start boxes proved already is done (proof_memo.py); the start
-    boxes then go in the order their centres' float trajectories reach the goal, nearest first."""
+    boxes then go in the order their centres' float trajectories reach the goal, nearest first. region (lo, hi),
+    with reuse: boxes of the start boxes' size in it that float trajectories from the start set pass through are
+    proved too (lemmas, counted in `lemmas_proved`, never in the fractions), so a set inside them is done."""
     rng = rng or np.random.default_rng(0)
     work = work or Work()
     starts = [start] if not isinstance(start, list) else start
-    s_lo = np.min([np.asarray(a, dtype=np.float64) for a, _ in starts], axis=0)
     scale = np.maximum(np.minimum(safe.hi - safe.lo, np.array(closed.dyn.state_high) - closed.dyn.state_low),
                        1e-12)
     scale = np.where(safe.period > 0, np.minimum(scale, safe.period), scale)
     out = ReachOutcome()
-    queue = [(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64), 0) for a, b in starts]
+    # (lo, hi, depth, lemma, the step the centre's float trajectory reaches the goal)
+    queue = [(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64), 0, False, 0) for a, b in starts]
     memo = None
     if reuse and method == "zonotope" and goal is not None:
-        memo, queue = _memo_and_order(closed, queue, goal, safe, horizon, into, max_depth)
+        memo, queue = _memo_and_order(closed, queue, goal, safe, horizon, into, max_depth, region, rng)
     chunk = CHUNK if memo is None else REUSE_CHUNK
     while queue:
         if work.exhausted:
-            out.unknown += [(lo, hi, "work budget") for lo, hi, _ in queue]
+            out.unknown += [(q[0], q[1], "work budget") for q in queue if not q[3]]
             out.stopped = "work budget"
             break
         # CHUNK start boxes at a time, their halves queued behind: a budget that runs out leaves the rest unknown
-        # instead of every box still in flight
-        pending, queue = queue[:chunk], queue[chunk:]
+        # instead of every box still in flight. With a region, the boxes whose centres reach the goal at the same
+        # step go together: none of them can lean on another's proof much
+        n = min(chunk, len(queue))
+        if region is not None:
+            n = 1
+            while n < len(queue) and n < REGION_CHUNK and queue[n][4] == queue[0][4]:
+                n += 1
+        pending, queue = queue[:n], queue[n:]
         out.rounds += 1
         if method == "zonotope":
+            lemma = {id(p[0]): p[3] for p in pending}
+            found = ReachOutcome()
             failed = propagate_zonotopes(closed, pending, goal, safe, horizon, into, max_boxes, max_splits, scale,
-                                         out, work, max_width, generators, memo)
+                                         found, work, max_width, generators, memo)
+            out.boxes_propagated += found.boxes_propagated
+            for b in found.proved:
+                if lemma[id(b[0])]:
+                    out.lemmas_proved += 1
+                else:
+                    out.proved.append(b)
+                    out.max_steps = max(out.max_steps, b[2])
         else:
             failed = _propagate(closed, pending, goal, safe, horizon, into, max_boxes, max_splits, scale, out, work,
                                 max_width)
         nxt = []
         bad = [(p, why) for p, why in zip(pending, failed) if why is not None]
-        cexs = _sample_violations(closed, [p for p, _ in bad], goal, safe, horizon, into, samples, rng)
-        for ((lo, hi, depth), why), cex in zip(bad, cexs):
+        # a lemma is no claim: it is only bisected, never searched for a counterexample
+        cexs = _sample_violations(closed, [p for p, _ in bad if not p[3]], goal, safe, horizon, into, samples, rng)
+        cexs = iter(cexs)
+        for (lo, hi, depth, is_lemma, reach), why in bad:
+            cex = None if is_lemma else next(cexs)
             if cex is not None:
                 out.refuted.append((lo, hi, cex[0], cex[1]))
                 continue
             width = (hi - lo) / scale
             if depth >= max_depth or not np.any(width > 0):
-                out.unknown.append((lo, hi, why))
+                if not is_lemma:
+                    out.unknown.append((lo, hi, why))
                 continue
             j = int(np.argmax(width))
             mid = (lo[j] + hi[j]) / 2
             a_hi, b_lo = hi.copy(), lo.copy()
             a_hi[j], b_lo[j] = mid, mid
-            nxt += [(lo, a_hi, depth + 1), (b_lo, hi, depth + 1)]
+            nxt += [(lo, a_hi, depth + 1, is_lemma, reach), (b_lo, hi, depth + 1, is_lemma, reach)]
         queue += nxt
     return out
 
 
-def _memo_and_order(closed, queue, goal, safe, horizon, into, max_depth):
+def _memo_and_order(closed, queue, goal, safe, horizon, into, max_depth, region=None, rng=None):
     """The proof memo over the start boxes' hull (cells as fine as max_depth more bisections of the smallest start
-    box), and the start boxes sorted by the step their centre's float trajectory reaches the goal (never: last)."""
-    from treegen.certify.proof_memo import ProofMemo
+    box), and the start boxes sorted by the step their centre's float trajectory reaches the goal (never: last).
+    With a region, the memo spans it and the lemma boxes join the queue (_lemmas)."""
+    from treegen.certify.proof_memo import ProofMemo, region_edges
 
     lo = np.min([q[0] for q in queue], axis=0)
     hi = np.max([q[1] for q in queue], axis=0)
     small = np.min([q[1] - q[0] for q in queue], axis=0)
-    levels = np.where(small > 0, np.rint(np.log2(np.where(small > 0, (hi - lo) / np.where(small > 0, small, 1), 1))),
-                      0).astype(int) + max_depth
+    steps = np.where(small > 0, np.rint(np.log2(np.where(small > 0, (hi - lo) / np.where(small > 0, small, 1), 1))),
+                     0).astype(int)
+    levels = steps + max_depth
+    if region is None:
+        memo = ProofMemo(lo, hi, levels)
+    else:
+        coarse = []
+        for j in range(len(lo)):
+            w = (hi[j] - lo[j]) / 2.0 ** steps[j] if hi[j] > lo[j] else 0.0
+            below = int(np.ceil((lo[j] - region[0][j]) / w)) if w > 0 else 0
+            above = int(np.ceil((region[1][j] - hi[j]) / w)) if w > 0 else 0
+            coarse.append(region_edges(lo[j], hi[j], int(steps[j]), max(below, 0), max(above, 0)))
+        memo = ProofMemo(lo, hi, [max_depth] * len(lo), coarse)
+        queue = queue + _lemmas(closed, queue, coarse, goal, safe, horizon, into, rng)
     centres = np.array([(q[0] + q[1]) / 2 for q in queue])
     _, reached, _ = check_trajectories(closed, centres, goal, safe, horizon, into)
-    order = np.argsort(np.where(reached >= 0, reached, horizon + 1), kind="stable")
-    return ProofMemo(lo, hi, levels), [queue[i] for i in order]
+    reached = np.where(reached >= 0, reached, horizon + 1)
+    order = np.argsort(reached, kind="stable")
+    return memo, [queue[i][:4] + (int(reached[i]),) for i in order]
+
+
+LEMMA_SAMPLES = 4  # float trajectories per start box that pick the lemma boxes
+
+
+def _lemmas(closed, queue, coarse, goal, safe, horizon, into, rng):
+    """The boxes of the coarse grid (outside the start boxes) that float trajectories from random states of each
+    start box pass through before the goal, with their neighbours (a set spreads around its centre's path)."""
+    X = np.vstack([rng.uniform(q[0], q[1], size=(LEMMA_SAMPLES, len(q[0]))) for q in queue])
+    shape = tuple(max(len(e) - 1, 1) for e in coarse)
+    seen = np.zeros(shape, dtype=bool)
+    for k in range(horizon + 1):
+        inside = goal.contains_points(X)
+        if into is not None and inside.any():
+            inside &= into(X, X)
+        X = X[~inside & safe.contains_points(X)]
+        if not len(X):
+            break
+        idx = tuple(np.clip(np.searchsorted(e, X[:, j], side="right") - 1, 0, n - 1)
+                    for j, (e, n) in enumerate(zip(coarse, shape)))
+        onto = np.all([(X[:, j] >= e[0]) & (X[:, j] <= e[-1]) for j, e in enumerate(coarse)], axis=0)
+        seen[tuple(i[onto] for i in idx)] = True
+        if k == horizon:
+            break
+        a = closed.tree.float_action(closed.dyn.float_observe(X))
+        X = closed.dyn.float_step(X, a) if k else _first_step(closed.dyn, X, a)
+    ring = seen.copy()
+    for j in range(seen.ndim):
+        if shape[j] > 1:
+            lo_side = [slice(None)] * seen.ndim
+            hi_side = [slice(None)] * seen.ndim
+            lo_side[j], hi_side[j] = slice(1, None), slice(None, -1)
+            ring[tuple(lo_side)] |= seen[tuple(hi_side)]
+            ring[tuple(hi_side)] |= seen[tuple(lo_side)]
+    starts = {tuple(np.concatenate([q[0], q[1]])) for q in queue}
+    out = []
+    for cell in np.argwhere(ring):
+        lo = np.array([e[i] if len(e) > 1 else e[0] for e, i in zip(coarse, cell)])
+        hi = np.array([e[i + 1] if len(e) > 1 else e[0] for e, i in zip(coarse, cell)])
+        if tuple(np.concatenate([lo, hi])) not in starts:
+            out.append((lo, hi, 0, True, 0))
+    return out
 
 
 def _propagate(closed, pending, goal, safe, horizon, into, max_boxes, max_splits, scale, out, work: Work,
@@ -374,7 +453,7 @@ def _sample_violations(closed, boxes, goal, safe, horizon, into, samples, rng):
     if not boxes:
         return []
     X0 = np.vstack([np.vstack([lo, hi, (lo + hi) / 2, rng.uniform(lo, hi, size=(max(samples - 3, 0), len(lo)))])
-                    for lo, hi, _ in boxes])
+                    for lo, hi, *_ in boxes])
     ok, reached, unsafe = check_trajectories(closed, X0, goal, safe, horizon, into)
     per = len(X0) // len(boxes)
     out = []

@@ -209,7 +209,7 @@ def certify_reach(closed: Closed, plant, spec: PlantSpec, cert: PlantCertificate
     outcome = reach_avoid(closed, starts, goal, safe, cert.horizon, into=into, max_depth=cert.max_depth,
                           max_boxes=cert.max_boxes, max_splits=cert.max_splits, work=Work(cert.budget), rng=rng,
                           method="zonotope" if cert.sets == "zonotopes" else "box", generators=cert.generators,
-                          max_width=cert.max_width, reuse=cert.reuse)
+                          max_width=cert.max_width, reuse=cert.reuse, region=cert.reuse_region)
     proof_cpu = time.process_time() - cpu0
     active = s_hi > s_lo
     total = _volume(s_lo, s_hi, active)
@@ -218,7 +218,7 @@ def certify_reach(closed: Closed, plant, spec: PlantSpec, cert: PlantCertificate
     proved_all = frac["proved"] >= cert.min_proved - 1e-12
     out = {**base, "fractions": frac, "proof_cpu_seconds": proof_cpu, "rounds": outcome.rounds,
            "boxes_propagated": outcome.boxes_propagated, "budget": cert.budget, "stopped": outcome.stopped,
-           "sets": cert.sets, "reuse": cert.reuse,
+           "sets": cert.sets, "reuse": cert.reuse, "lemmas_proved": outcome.lemmas_proved,
            "steps_to_goal_max": outcome.max_steps, "joined_invariant": inv_meta,
            "proved_boxes": len(outcome.proved),
            "unknown_boxes": [{"box": _box(plant, lo, hi), "why": why}

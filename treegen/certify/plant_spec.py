@@ -22,7 +22,7 @@ _COMMON = {"name", "kind", "description", "budget", "falsify", "expect"}
 DEFAULT_BUDGET = 200_000  # box-steps (reach-avoid) or cells (invariant): work, so a result never depends on load
 _KEYS = {"reach-avoid": _COMMON | {"start", "goal", "safe", "horizon", "into", "max_depth", "max_boxes", "max_splits",
                                    "max_width", "min_proved", "initial_splits", "sets", "generators", "expect_proved",
-                                   "reuse", "cell_widths", "max_cells", "cell_fixpoint"},
+                                   "reuse", "reuse_region", "cell_widths", "max_cells", "cell_fixpoint"},
          "invariant": _COMMON | {"center", "q", "r", "limits", "contains", "grid", "max_depth", "max_splits",
                                  "scales", "copies", "shrink_to", "shrink_steps"}}
 
@@ -50,6 +50,7 @@ class PlantCertificate:
     sets: str = "boxes"  # reach-avoid: "boxes" (interval) or "zonotopes" (centred-form steps, plant_zonotope.py)
     generators: int = 8  # zonotopes: generators kept per set
     reuse: bool = False  # zonotopes: a set inside start boxes proved already is done (certify/proof_memo.py)
+    reuse_region: tuple | None = None  # with reuse: boxes beyond the start set, in this box, proved for reuse too
     cell_widths: tuple = ()  # cells: the grid's widths in the switching coordinates (powers of two)
     max_cells: int = 1_000_000  # cells: the most cells one step (or the fixpoint) may hold
     cell_fixpoint: bool = False  # cells: iterate to an invariant set of cells (all time) instead of `horizon` steps
@@ -173,6 +174,12 @@ def parse(path: Path, data: dict, plant_override=None) -> PlantSpec:
             cert.reuse = _get(c, "reuse", bool, False, where, fail)
             if cert.reuse and (cert.sets != "zonotopes" or cert.goal is None):
                 fail(f"{where}: reuse", "proof reuse needs sets = \"zonotopes\" and a goal")
+            if "reuse_region" in c:
+                if not cert.reuse:
+                    fail(f"{where}: reuse_region", "a reuse region needs reuse = true")
+                cert.reuse_region = _box(c, "reuse_region", dyn, where, fail)
+                if not np.all((cert.reuse_region[0] <= cert.start[0]) & (cert.start[1] <= cert.reuse_region[1])):
+                    fail(f"{where}: reuse_region", "the reuse region must hold the start set")
             if cert.generators < 2 * dyn.dim:
                 fail(f"{where}: generators", f"{cert.generators} is below 2 x {dyn.dim} (the box joins every step)")
             if "into" in c:

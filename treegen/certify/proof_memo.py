@@ -14,6 +14,7 @@ import itertools
 import numpy as np
 
 MAX_CELLS = 1 << 20  # the memo's grid (a coarser one takes finer proved boxes as pieces of its cells)
+MAX_REGION_CELLS = 1 << 18  # a memo over a region beyond the start set: rebuilt after every record, so smaller
 
 
 def _edges(lo: float, hi: float, levels: int) -> np.ndarray:
@@ -27,15 +28,34 @@ def _edges(lo: float, hi: float, levels: int) -> np.ndarray:
     return e
 
 
-class ProofMemo:
-    """Cells of the start box [lo, hi] proved so far: steps to the goal per cell, -1 where not proved."""
+def region_edges(lo: float, hi: float, levels: int, below: int, above: int) -> np.ndarray:
+    """The edges of 2^levels cells bisecting [lo, hi], extended by `below` and `above` cells of the same width."""
+    e = _edges(lo, hi, levels)
+    if len(e) < 2 or e[1] == e[0]:
+        return e
+    w = e[1] - e[0]
+    return np.concatenate([lo - w * np.arange(below, 0, -1), e, hi + w * np.arange(1, above + 1)])
 
-    def __init__(self, lo, hi, levels):
+
+class ProofMemo:
+    """Cells of the start box [lo, hi] proved so far: steps to the goal per cell, -1 where not proved. With
+    `coarse` (per dim, exact edges of boxes such as region_edges'), the grid is those boxes bisected `levels` times
+    each instead, so it may reach beyond the start box."""
+
+    def __init__(self, lo, hi, levels, coarse=None):
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         levels = [int(v) if h > l else 0 for v, l, h in zip(levels, lo, hi)]
-        while np.prod([1 << v for v in levels]) > MAX_CELLS:
-            levels[int(np.argmax(levels))] -= 1
-        self.edges = [_edges(a, b, v) for a, b, v in zip(lo, hi, levels)]
+        if coarse is None:
+            while np.prod([1 << v for v in levels]) > MAX_CELLS:
+                levels[int(np.argmax(levels))] -= 1
+            self.edges = [_edges(a, b, v) for a, b, v in zip(lo, hi, levels)]
+        else:
+            levels = [v if len(e) > 2 or e[1] > e[0] else 0 for v, e in zip(levels, coarse)]
+            while np.prod([(len(e) - 1) << v for v, e in zip(levels, coarse)]) > MAX_REGION_CELLS and max(levels):
+                levels[int(np.argmax(levels))] -= 1
+            # each coarse box bisected as the splitter does, so its pieces are whole cells
+            self.edges = [np.concatenate([e[:1]] + [_edges(a, b, v)[1:] for a, b in zip(e[:-1], e[1:])])
+                          for e, v in zip(coarse, levels)]
         self.steps = np.full(tuple(len(e) - 1 for e in self.edges), -1, dtype=np.int32)
         self.part = np.zeros(self.steps.shape)  # the proved fraction of a cell, from boxes finer than the grid
         self.part_steps = np.zeros(self.steps.shape, dtype=np.int32)
