@@ -37,7 +37,7 @@ class Work:
 
 CHUNK = 256  # start boxes propagated together
 REUSE_CHUNK = 128  # with proof reuse: fewer at once, so more of them find the boxes proved before them
-REGION_CHUNK = 2048  # with a reuse region: the boxes whose centres reach the goal at one step, at most this many
+REGION_CHUNK = 256  # with a reuse region: boxes at once, rounded up to a whole group of one step to the goal
 
 
 @dataclass
@@ -213,12 +213,12 @@ def reach_avoid(closed: Closed, start: tuple, goal: SetBox, safe: SetBox, horizo
             out.stopped = "work budget"
             break
         # CHUNK start boxes at a time, their halves queued behind: a budget that runs out leaves the rest unknown
-        # instead of every box still in flight. With a region, the boxes whose centres reach the goal at the same
-        # step go together: none of them can lean on another's proof much
+        # instead of every box still in flight. With a region, whole groups of boxes whose centres reach the goal at
+        # one step, REGION_CHUNK at least: a box leans on ones nearer the goal, proved early in the same run
         n = min(chunk, len(queue))
         if region is not None:
-            n = 1
-            while n < len(queue) and n < REGION_CHUNK and queue[n][4] == queue[0][4]:
+            n = min(REGION_CHUNK, len(queue))
+            while n < len(queue) and queue[n][4] == queue[n - 1][4]:
                 n += 1
         pending, queue = queue[:n], queue[n:]
         out.rounds += 1
