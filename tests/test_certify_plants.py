@@ -171,6 +171,9 @@ def test_a_wrong_proof_is_caught_by_gymnasium(tmp_path, monkeypatch, capsys):
     ({"budget = 20000": "budget = 500"}, "too long for the budget"),
     ({"max_splits = 3": 'max_splits = 3\nsets = "polytopes"'}, "is not one of boxes, zonotopes"),
     ({"max_splits = 3": "max_splits = 3\nreuse = true"}, "proof reuse needs sets"),
+    ({"max_splits = 3": "max_splits = 3\nreuse_region = { position = [-1.2, 0.6] }"}, "needs reuse = true"),
+    ({"max_splits = 3": 'max_splits = 3\nsets = "zonotopes"\nreuse = true\nreuse_region = { position = [-0.5, 0.6] }'},
+     "reuse_region: the reuse region must hold the start set"),
 ])
 def test_bad_plant_spec_is_one_line_exit_2(tmp_path, capsys, change, needle):
     spec = _mc_spec(tmp_path, **change)
@@ -345,6 +348,43 @@ def test_the_proof_memo_covers_a_set_only_inside_cells_proved_in_time():
     assert memo.covers(lo, hi, 10)[0].all() and memo.steps_over(lo, hi)[0] == 7
     memo.record(np.array([0.3, 0.0]), np.array([1.0, 1.0]), 1)  # not a bisection cell: ignored
     assert memo.recorded == 3
+
+
+def test_a_region_memo_extends_the_start_grid_and_covers_only_proved_cells():
+    """Beyond the start box the grid goes on in cells of the start boxes' width; a lemma cell there covers a set
+    once proved (a half of one covers its half), and inside the start box the cells are its bisection's."""
+    from treegen.certify.proof_memo import ProofMemo, _edges, region_edges
+
+    coarse = [region_edges(0.0, 4.0, 2, 2, 1), region_edges(0.0, 2.0, 1, 0, 0)]  # 1 x 1 boxes, x from -2 to 5
+    assert coarse[0].tolist() == [-2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    memo = ProofMemo([0.0, 0.0], [4.0, 2.0], [1, 1], coarse)
+    assert np.array_equal(memo.edges[0][4:13], _edges(0.0, 4.0, 3))  # the start box's own bisection midpoints
+    box = lambda *v: (np.array([v[:2]]), np.array([v[2:]]))
+    memo.record(np.array([-2.0, 0.0]), np.array([-1.0, 1.0]), 4)  # a lemma cell outside the start box
+    assert memo.covers(*box(-1.9, 0.1, -1.1, 0.9), 4)[0].all() and not memo.covers(*box(-1.9, 0.1, -1.1, 0.9), 3)[0]
+    assert not memo.covers(*box(-1.5, 0.1, -0.5, 0.9), 9)[0].any()  # meets the unproved cell beside it
+    assert not memo.covers(*box(-2.5, 0.1, -1.5, 0.9), 9)[0].any()  # leaves the region
+    memo.record(np.array([4.0, 1.0]), np.array([4.5, 2.0]), 2)  # half a lemma cell: covers only its own half
+    assert memo.covers(*box(4.1, 1.1, 4.4, 1.9), 9)[0].all() and not memo.covers(*box(4.1, 1.1, 4.6, 1.9), 9)[0]
+    memo.record(np.array([4.5, 1.0]), np.array([5.0, 2.0]), 6)
+    assert memo.covers(*box(4.1, 1.1, 4.6, 1.9), 9)[0].all() and memo.steps_over(*box(4.1, 1.1, 4.6, 1.9))[0] == 6
+    memo.record(np.array([4.2, 1.0]), np.array([5.0, 2.0]), 1)  # not a bisection box of the grid: ignored
+    assert memo.recorded == 3
+
+
+def test_a_reuse_region_proves_lemmas_and_reports_only_the_start_set(tmp_path):
+    """With a reuse region the strip is still proved; the boxes proved beyond it are counted as lemmas, never as
+    the start set's, and the sampled runs (equations and Gymnasium) from the proved boxes break nothing."""
+    spec = tmp_path / "p.toml"
+    spec.write_text(PENDULUM_STRIP.replace("budget = 5000", "budget = 20000") +
+                    "reuse = true\nreuse_region = { theta = [-0.5, 2.5], theta_dot = [-3.0, 3.0] }\n")
+    out = tmp_path / "r.json"
+    assert main(["certify", str(ROOT / "verify" / "trees" / "pendulum.json"), "--spec", str(spec),
+                 "--report", str(out)]) == 0
+    c = json.loads(out.read_text())["certificates"][0]
+    assert c["fractions"]["proved"] == 1.0 and c["lemmas_proved"] > 0 and c["unknown_boxes_total"] == 0
+    assert all(2.0 <= b["theta"][0] and b["theta"][1] <= 2.08 for b in c["proved_box_list"])
+    assert c["sampling"]["violations"] == 0 and c["falsification"]["failures_in_proved"] == 0
 
 
 PENDULUM_STRIP = PENDULUM_SLICE.replace("theta = [2.0, 2.04]", "theta = [2.0, 2.08]") + "initial_splits = 2\n"
