@@ -240,8 +240,8 @@ def reach_avoid(closed: Closed, start: tuple, goal: SetBox, safe: SetBox, horizo
         nxt = []
         bad = [(p, why) for p, why in zip(pending, failed) if why is not None]
         # a lemma is no claim: it is only bisected, never searched for a counterexample
-        cexs = _sample_violations(closed, [p for p, _ in bad if not p[3]], goal, safe, horizon, into, samples, rng)
-        cexs = iter(cexs)
+        cexs = iter(_sample_violations(closed, [p for p, _ in bad if not p[3]], goal, safe, horizon, into, samples,
+                                       rng))
         for (lo, hi, depth, is_lemma, reach), why in bad:
             cex = None if is_lemma else next(cexs)
             if cex is not None:
@@ -326,8 +326,8 @@ def _lemmas(closed, queue, coarse, goal, safe, horizon, into, rng):
     starts = {tuple(np.concatenate([q[0], q[1]])) for q in queue}
     out = []
     for cell in np.argwhere(ring):
-        lo = np.array([e[i] if len(e) > 1 else e[0] for e, i in zip(coarse, cell)])
-        hi = np.array([e[i + 1] if len(e) > 1 else e[0] for e, i in zip(coarse, cell)])
+        lo = np.array([e[i] for e, i in zip(coarse, cell)])
+        hi = np.array([e[i + 1] for e, i in zip(coarse, cell)])
         if tuple(np.concatenate([lo, hi])) not in starts:
             out.append((lo, hi, 0, True, 0))
     return out
