@@ -33,7 +33,7 @@ OUTPUTS_SPEC = "verify-outputs.toml"  # the bounds spec the pipeline writes for 
 RECORD = "pipeline.json"  # the skipped stages and their reasons
 ORACLES = ("lqr", "td3", "ars")
 CONTROLLER_NAME = "treegen_controller"
-CERTIFY_SPEC = "certify-generated.toml"  # what CI holds the default controller to; about 19 s CPU
+CERTIFY_SPEC = "certify-generated.toml"  # what CI holds the default controller to; about 10 s CPU
 FMI3_COSIM_EPISODES = 5  # the FMI 3.0 FMU runs the FMI 2.0 one's C code: a short run shows it loads and agrees
 # the robustness budget inside the pipeline: 10 episodes a level and a coarser ladder per axis, each keeping the levels
 # where the default tree's and the teachers' margins lie (README), so the margins table reads the same in a third
