@@ -5,7 +5,7 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text()
+README = " ".join((ROOT / "README.md").read_text().split())  # a claim may wrap anywhere
 
 
 def spec(name: str) -> dict:
