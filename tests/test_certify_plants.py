@@ -132,6 +132,26 @@ def test_mountain_car_certificate_short(tmp_path, capsys):
     assert "interval arithmetic" in c["rests_on"] and c["falsification"]["failures_in_proved"] == 0
 
 
+def test_the_mountain_car_start_set_reaches_the_flag_in_gymnasium():
+    """Independent of the certificate's own checks: Gymnasium's own env, its reset set's ends and 60 starts between
+    them (another seed), under the committed tree, reach x >= 0.45 within 999 steps, as reach-flag proves."""
+    import gymnasium as gym
+
+    tree = tree_mod.load(MC_TREE)
+    env = gym.make("MountainCarContinuous-v0").unwrapped
+    env.reset(seed=0)
+    starts = np.concatenate([[-0.6, -0.4], np.random.default_rng(30_000_000).uniform(-0.6, -0.4, 60)])
+    for x0 in starts:
+        env.state = np.array([x0, 0.0])
+        obs = env.state.astype(np.float32)
+        for step in range(999):
+            obs, _, terminated, _, _ = env.step(np.asarray(tree.predict(obs[None].astype(np.float64))[0],
+                                                           dtype=np.float32).reshape(1))
+            if terminated:
+                break
+        assert terminated and obs[0] >= 0.45, (x0, step)
+
+
 def test_a_wrong_proof_is_caught_by_gymnasium(tmp_path, monkeypatch, capsys):
     """Equations with three times the engine power prove the flag within 60 steps; Gymnasium's real car needs
     about 80: the falsifier and the sampling must find it and the certificate must fail, loudly."""
