@@ -1,9 +1,10 @@
-"""The trees the plant certificates (verify/certify-*.toml) certify, distilled from simple analytic oracles.
+"""The trees the plant certificates (verify/certify-*.toml) certify, each a simple analytic law.
 
     python examples/certify_plants/make_trees.py        # writes verify/trees/{mountain_car,pendulum,cartpole}.json
 
-Each oracle is a textbook law; scikit-learn fits a small tree to it on sampled observations (seed below), and
-treegen.sklearn_reader / tree.py turn the fit into a tree file. Deterministic: the same seed gives the same bytes.
+Each is a textbook law. MountainCar's tree is fit by scikit-learn on sampled observations (seed below) and read
+through treegen.sklearn_reader; Pendulum's and CartPole's laws are written as trees directly (tree.py).
+Deterministic: the same seed gives the same bytes.
 """
 
 from __future__ import annotations
