@@ -74,12 +74,13 @@ def _over_zonotope(f: CF, G) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _features(tree, obs, G, ops):
-    """Every split feature's centred form and its range over each zonotope."""
-    forms, ranges = {}, {}
+    """Every split feature's centred form, its range over each zonotope, and its value as BoxTree.feature gave it."""
+    forms, ranges, raw = {}, {}, {}
     for k in {nd.feature for nd in tree.tree.nodes if not nd.is_leaf}:
-        f = ops.const(tree.feature(k, obs))
+        raw[k] = tree.feature(k, obs)
+        f = ops.const(raw[k])
         forms[k], ranges[k] = f, _over_zonotope(f, G)
-    return forms, ranges
+    return forms, ranges, raw
 
 
 def _split_along(Z: Zonos, sel: np.ndarray, k: np.ndarray) -> Zonos:
@@ -132,10 +133,10 @@ def _bounded(Z: Zonos) -> Zonos:
     return Zonos(Z.c, Z.G, np.minimum(lo, Z.c), np.maximum(hi, Z.c), Z.owner)
 
 
-def _leaf_forms(closed, obs, ops) -> list:
+def _leaf_forms(closed, obs, ops, known: dict | None = None) -> list:
     tree, out = closed.tree, []
     for leaf in tree.leaf_ids:
-        a = tree.leaf_action(leaf, obs)
+        a = tree.leaf_action(leaf, obs, known)
         if tree.discrete:
             if isinstance(a, CF):
                 raise Undecided("an affine leaf on a discrete plant")
@@ -173,13 +174,13 @@ def successors(closed, Z: Zonos, m: int, max_splits: int, scale, jump_limit: flo
         ops = CentredOps(d, len(Z))
         states = _states(Z, ops)
         obs = closed.dyn.observe(states, ops)
-        forms, ranges = _features(closed.tree, obs, Z.G, ops)
+        forms, ranges, raw = _features(closed.tree, obs, Z.G, ops)
         reach, first = closed.tree.route(obs, ranges)
         try:
-            _, jumps = _actions(_leaf_forms(closed, obs, ops), reach, Z.G, ops, jump_limit)
+            u, branch = _actions(_leaf_forms(closed, obs, ops, raw), reach, Z.G, ops, jump_limit)
         except (Undecided, ArithmeticError):
             return Z, np.ones(len(Z), dtype=bool)
-        mixed = jumps & (first >= 0)
+        mixed = branch & (first >= 0)
         if not mixed.any() or rnd == max_splits:
             break
         # only a set the action jumps across is bisected: along the generator crossing the deciding feature most
@@ -189,9 +190,7 @@ def successors(closed, Z: Zonos, m: int, max_splits: int, scale, jump_limit: flo
             slope = (f.d.lo[:, i] + f.d.hi[:, i]) / 2
             k[i] = int(np.argmax(np.abs(slope @ Z.G[i])))
         Z = _split_along(Z, mixed, k)
-    try:
-        forms = _leaf_forms(closed, obs, ops)
-        u, branch = _actions(forms, reach, Z.G, ops, jump_limit)
+    try:  # u, branch: the last round's, over the sets as they are now
         if branch.any():  # followed once per leaf: its image is inside the union of the leaves' images
             keep = ~branch
             rows, leaves = np.nonzero(reach & branch[:, None])

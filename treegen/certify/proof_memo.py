@@ -15,6 +15,7 @@ import numpy as np
 
 MAX_CELLS = 1 << 20  # the memo's grid (a coarser one takes finer proved boxes as pieces of its cells)
 MAX_REGION_CELLS = 1 << 18  # a memo over a region beyond the start set: rebuilt after every record, so smaller
+GATHER = 64  # boxes meeting at most this many cells each are looked up cell by cell, else by prefix sums
 
 
 def _edges(lo: float, hi: float, levels: int) -> np.ndarray:
@@ -110,11 +111,6 @@ class ProofMemo:
         steps = np.zeros(n, dtype=np.int64)
         if not self.recorded or limit < 0 or not n:
             return np.zeros(n, dtype=bool), steps
-        if self._sum is None:
-            ok = (self.steps >= 0).astype(np.int64)
-            for j in range(d):
-                ok = np.cumsum(ok, axis=j)
-            self._sum = np.pad(ok, [(1, 0)] * d)
         first, last = self._span(lo, hi)
         inside = np.ones(n, dtype=bool)
         for j in range(d):
@@ -124,6 +120,22 @@ class ProofMemo:
             return inside, steps
         f = [np.asarray(v)[rows] for v in first]
         t = [np.asarray(v)[rows] + 1 for v in last]
+        span = [int((t[j] - f[j]).max()) for j in range(d)]
+        if np.prod(span) <= GATHER:
+            # few cells per box: read them all (a cell past a box's span repeats its last one), no prefix sums
+            at = []
+            for j in range(d):
+                o = np.arange(span[j]).reshape((1,) * (j + 1) + (-1,) + (1,) * (d - j - 1))
+                at.append(f[j].reshape((-1,) + (1,) * d) + np.minimum(o, (t[j] - f[j] - 1).reshape((-1,) + (1,) * d)))
+            cells = self.steps[tuple(at)].reshape(len(rows), -1)
+            inside[rows] = cells.min(axis=1) >= 0
+            steps[rows] = np.where(inside[rows], cells.max(axis=1), 0)
+            return inside & (steps <= limit), steps
+        if self._sum is None:
+            ok = (self.steps >= 0).astype(np.int64)
+            for j in range(d):
+                ok = np.cumsum(ok, axis=j)
+            self._sum = np.pad(ok, [(1, 0)] * d)
         total = np.zeros(len(rows), dtype=np.int64)
         for corner in itertools.product((0, 1), repeat=d):
             at = tuple(t[j] if c else f[j] for j, c in enumerate(corner))

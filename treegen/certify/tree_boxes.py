@@ -66,15 +66,16 @@ class BoxTree:
             stack.append((nd.left, left))
         return reach, first
 
-    def leaf_action(self, leaf: int, obs):
-        """The leaf's output over the boxes: its constant, or its clipped affine law (outward rounded)."""
+    def leaf_action(self, leaf: int, obs, known: dict | None = None):
+        """The leaf's output over the boxes: its constant, or its clipped affine law (outward rounded). known:
+        feature index -> its value over obs, computed already."""
         nd = self.tree.nodes[leaf]
         n = np.shape(_lo(obs[0]))
         if not nd.is_affine:
             return Interval(np.full(n, nd.value))
         acc = None
         for k, c in nd.law:
-            term = self.feature(k, obs) * c
+            term = (known[k] if known and k in known else self.feature(k, obs)) * c
             acc = term if acc is None else acc + term
         acc = acc + nd.value
         return _clip(acc, self.tree.action_low, self.tree.action_high)
