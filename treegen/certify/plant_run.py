@@ -188,8 +188,8 @@ def certify_sliding(closed: Closed, plant, cert: PlantCertificate, rng):
 def _sample_sliding(closed, plant, S, rng, n: int = 60, steps: int = 200):
     """Gymnasium runs from states on the sliding set's faces: every one must stay in it."""
     worst, fails = 0.0, 0
-    for x0 in S.sample(rng, n, faces=True):
-        g = float(S.gauge(np.array(gym_states(plant, closed, x0, steps, stop_at_end=False))).max())
+    for states in gym_runs(plant, closed, S.sample(rng, n, faces=True), steps, stop_at_end=False):
+        g = float(S.gauge(np.array(states)).max())
         worst = max(worst, g)
         fails += int(g > 1)
     return {"method": "Gymnasium rollouts from states sampled on the set's faces", "evaluations": n, "steps": steps,
@@ -236,8 +236,8 @@ def _sample_invariant(closed, plant, E: Ellipsoid, cert, rng, n: int = 400, step
     L = np.linalg.cholesky(np.linalg.inv(E.P / E.r))
     X0 = E.center + Z @ L.T
     worst, fails = 0.0, 0
-    for x0 in X0[: min(n, 60)]:
-        g = max(E.gauge(s)[0] for s in gym_states(plant, closed, x0, steps, stop_at_end=False))
+    for states in gym_runs(plant, closed, X0[: min(n, 60)], steps, stop_at_end=False):
+        g = max(E.gauge(s)[0] for s in states)
         worst = max(worst, g)
         fails += int(g > 1)
     return {"method": "Gymnasium rollouts from states sampled near the set's boundary", "evaluations": min(n, 60),
@@ -453,19 +453,34 @@ def _box(plant, lo, hi) -> dict:
 # --- Gymnasium ---------------------------------------------------------------------------------------------------
 def gym_states(plant, closed: Closed, x0, steps: int, env=None, stop_at_end: bool = True):
     """The states Gymnasium's own env.step visits from state x0 (set as reset() would leave it) under the tree."""
-    env = env or plant.make_env()
-    env.reset(seed=0)
-    env.state = np.array(x0, dtype=np.float64)
-    obs = closed.dyn.float_observe(np.asarray(x0, dtype=np.float64)[None, :])[0].astype(np.float32)
-    states = [np.array(x0, dtype=np.float64)]
+    return gym_runs(plant, closed, [x0], steps, [env or plant.make_env()], stop_at_end)[0]
+
+
+def gym_runs(plant, closed: Closed, X0, steps: int, envs=None, stop_at_end: bool = True) -> list:
+    """gym_states from each start in X0, one env each (made if not given), stepped in lockstep so that the tree
+    reads every run's observation in one batch a step (its output is row by row, so each run is as alone)."""
+    envs = list(envs) if envs is not None else []
+    envs += [plant.make_env() for _ in range(len(X0) - len(envs))]
+    obs, runs = [], []
+    for env, x0 in zip(envs, X0):
+        env.reset(seed=0)
+        env.state = np.array(x0, dtype=np.float64)
+        obs.append(closed.dyn.float_observe(np.asarray(x0, dtype=np.float64)[None, :])[0].astype(np.float32))
+        runs.append([np.array(x0, dtype=np.float64)])
+    live = list(range(len(X0)))
     for _ in range(steps):
-        a = closed.tree.float_action(obs.astype(np.float64)[None, :])[0]
-        action = int(a) if plant.action.is_discrete else np.array([a], dtype=np.float32)
-        obs, _, terminated, _, _ = env.step(action)
-        states.append(np.array(env.state, dtype=np.float64))
-        if terminated and stop_at_end:  # the episode ends here (the goal for MountainCar, a fall for CartPole)
+        if not live:
             break
-    return states
+        acts = closed.tree.float_action(np.array([obs[i] for i in live]).astype(np.float64))
+        nxt = []
+        for i, a in zip(live, acts):
+            action = int(a) if plant.action.is_discrete else np.array([a], dtype=np.float32)
+            obs[i], _, terminated, _, _ = envs[i].step(action)
+            runs[i].append(np.array(envs[i].state, dtype=np.float64))
+            if not (terminated and stop_at_end):  # the episode ends here (MountainCar's goal, CartPole's fall)
+                nxt.append(i)
+        live = nxt
+    return runs
 
 
 def _score(states, goal: SetBox | None, safe: SetBox, horizon: int, into) -> float:
@@ -492,7 +507,7 @@ def falsify_env(plant, closed, s_lo, s_hi, goal, safe, horizon, into, budget: in
 
     t0 = time.monotonic()
     active = np.flatnonzero(s_hi > s_lo)
-    env = plant.make_env()
+    envs = [plant.make_env()]
     fails, evals, worst = [], 0, (-1.0, None)
 
     def decode(p):
@@ -500,12 +515,13 @@ def falsify_env(plant, closed, s_lo, s_hi, goal, safe, horizon, into, budget: in
         x[active] = s_lo[active] + (np.clip(p, -1, 1) + 1) / 2 * (s_hi - s_lo)[active]
         return x
 
-    def run(x0):
-        return _score(gym_states(plant, closed, x0, horizon, env), goal, safe, horizon, into)
+    def run(X0):
+        envs.extend(plant.make_env() for _ in range(len(X0) - len(envs)))
+        return [_score(states, goal, safe, horizon, into) for states in gym_runs(plant, closed, X0, horizon, envs)]
 
     if len(active) == 0:
         x0 = s_lo.copy()
-        s = run(x0)
+        s = run([x0])[0]
         evals, worst = 1, (s, x0)
         fails = [x0.tolist()] if s > 1 else []
     else:
@@ -515,9 +531,8 @@ def falsify_env(plant, closed, s_lo, s_hi, goal, safe, horizon, into, budget: in
         while evals < budget:
             sols = es.ask()
             fits = []
-            for p in sols:
-                x0 = decode(np.asarray(p)[: len(active)])
-                s = run(x0)
+            X0 = [decode(np.asarray(p)[: len(active)]) for p in sols]
+            for x0, s in zip(X0, run(X0)):
                 evals += 1
                 if s > 1:
                     fails.append(x0.tolist())
@@ -539,9 +554,8 @@ def sample_proved(plant, closed, proved, goal, safe, horizon, into, n: int, rng)
     pick = rng.choice(len(proved), size=n, p=w / w.sum())
     X0 = rng.uniform(lo[pick], hi[pick])
     ok, _, _ = check_trajectories(closed, X0, goal, safe, horizon, into)  # the equations, vectorised
-    env = plant.make_env()
-    gym_bad = [x.tolist() for x in X0[: min(n, 50)]
-               if _score(gym_states(plant, closed, x, horizon, env), goal, safe, horizon, into) > 1]
+    gym_bad = [x.tolist() for x, states in zip(X0[: min(n, 50)], gym_runs(plant, closed, X0[: min(n, 50)], horizon))
+               if _score(states, goal, safe, horizon, into) > 1]
     return {"samples": n, "violations": int((~ok).sum()) + len(gym_bad), "equation_runs": n,
             "gymnasium_runs": min(n, 50), "gymnasium_violations": gym_bad[:10]}
 
