@@ -55,7 +55,16 @@ class Ellipsoid:
         return acc.lo
 
     def holds(self, lo, hi) -> np.ndarray:
-        return self.max_over(lo, hi) <= self.r * (1 - MARGIN)
+        # a box reaching 1e-6 beyond E's bounding box has a vertex where the quadratic exceeds r (1 + 2e-6), far
+        # above any rounding: it fails without the quadratic, which is evaluated only on the rest
+        with np.errstate(invalid="ignore"):
+            hw = self.half_widths() * (1 + 1e-6)
+        hw = np.where(np.isfinite(hw), hw, np.inf)  # a P not positive definite bounds nothing
+        near = np.all((lo >= self.center - hw) & (hi <= self.center + hw), axis=1)
+        out = np.zeros(len(lo), dtype=bool)
+        if near.any():
+            out[near] = self.max_over(lo[near], hi[near]) <= self.r * (1 - MARGIN)
+        return out
 
     def to_dict(self, names) -> dict:
         hw = self.half_widths()
