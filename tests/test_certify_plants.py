@@ -370,6 +370,25 @@ def test_the_proof_memo_covers_a_set_only_inside_cells_proved_in_time():
     assert memo.recorded == 3
 
 
+def test_the_proof_memo_reads_few_cell_boxes_as_its_prefix_sums_do(monkeypatch):
+    """Boxes meeting few cells are looked up cell by cell: the same answers and steps as the prefix sums give."""
+    from treegen.certify import proof_memo
+
+    rng = np.random.default_rng(1)
+    memo = proof_memo.ProofMemo([-1.0, -2.0], [1.0, 2.0], [5, 4])
+    e0, e1 = memo.edges
+    for i, j in rng.integers(0, [len(e0) - 1, len(e1) - 1], size=(300, 2)):
+        memo.record(np.array([e0[i], e1[j]]), np.array([e0[i + 1], e1[j + 1]]), int(rng.integers(0, 50)))
+    c = rng.uniform(-1.3, 1.3, (500, 2)) * [1, 2]
+    w = rng.uniform(0, 0.1, (500, 2))
+    answers = []
+    for gather in (proof_memo.GATHER, 0):
+        monkeypatch.setattr(proof_memo, "GATHER", gather)
+        answers.append([memo.covers(c - w, c + w, limit) for limit in (10, 30, 60)])
+    for (a, sa), (b, sb) in zip(*answers):
+        assert a.any() and (a == b).all() and (sa == sb).all()
+
+
 def test_a_region_memo_extends_the_start_grid_and_covers_only_proved_cells():
     """Beyond the start box the grid goes on in cells of the start boxes' width; a lemma cell there covers a set
     once proved (a half of one covers its half), and inside the start box the cells are its bisection's."""
