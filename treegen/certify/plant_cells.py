@@ -218,11 +218,12 @@ class CellAbstraction:
         reach, first = self.closed.tree.route(dummy, ranges)
         return reach, first, ranges
 
-    def pieces(self, zlo, zhi):
+    def pieces(self, zlo, zhi, owners: bool = False):
         """Sub-boxes of the cells on which the tree is one leaf, cut where it is not, and the leaf (column) of each;
-        a piece still mixed after `max_splits` cuts comes once per leaf it may reach."""
-        out_lo, out_hi, out_leaf = [], [], []
-        lo, hi = zlo, zhi
+        a piece still mixed after `max_splits` cuts comes once per leaf it may reach. owners: also the index of
+        each piece's cell."""
+        out_lo, out_hi, out_leaf, out_own = [], [], [], []
+        lo, hi, own = zlo, zhi, np.arange(len(zlo))
         for depth in range(self.max_splits + 1):
             reach, first, ranges = self._route(lo, hi)
             mixed = reach.sum(axis=1) > 1
@@ -230,25 +231,30 @@ class CellAbstraction:
             out_lo.append(lo[one])
             out_hi.append(hi[one])
             out_leaf.append(np.argmax(reach[one], axis=1))
+            out_own.append(own[one])
             if not mixed.any():
                 break
-            lo, hi, reach, first = lo[mixed], hi[mixed], reach[mixed], first[mixed]
+            lo, hi, reach, first, own = lo[mixed], hi[mixed], reach[mixed], first[mixed], own[mixed]
             if depth == self.max_splits:
                 for j in range(reach.shape[1]):
                     out_lo.append(lo[reach[:, j]])
                     out_hi.append(hi[reach[:, j]])
                     out_leaf.append(np.full(int(reach[:, j].sum()), j))
+                    out_own.append(own[reach[:, j]])
                 break
-            lo, hi = self._cut(lo, hi, first)
-        return np.vstack(out_lo), np.vstack(out_hi), np.concatenate(out_leaf)
+            lo, hi, src = self._cut(lo, hi, first)
+            own = own[src]
+        out = np.vstack(out_lo), np.vstack(out_hi), np.concatenate(out_leaf)
+        return (*out, np.concatenate(out_own)) if owners else out
 
     def _cut(self, lo, hi, first):
         """Cut each box at its first mixed node: at the threshold (its float band apart) on the coordinate the
-        feature is, else bisected through the side the feature varies most along."""
+        feature is, else bisected through the side the feature varies most along; and each piece's box (row)."""
         nodes = self.closed.tree.tree.nodes
-        new_lo, new_hi = [], []
+        new_lo, new_hi, src = [], [], []
         for nid in np.unique(first):
             sel = first == nid
+            rows_of = np.flatnonzero(sel)
             nd = nodes[nid]
             w, bias, zc, zr, exact = self.splits[nd.feature]
             a, b = lo[sel], hi[sel]
@@ -267,6 +273,7 @@ class CellAbstraction:
                     pl[:, 0], ph[:, 0] = edges[p][keep], edges[p + 1][keep]
                     new_lo.append(pl)
                     new_hi.append(ph)
+                    src.append(rows_of[keep])
             else:
                 j = np.argmax((b - a) * np.abs(zc)[None, :], axis=1)
                 rows = np.arange(len(a))
@@ -275,7 +282,8 @@ class CellAbstraction:
                 b1[rows, j], a2[rows, j] = mid, mid
                 new_lo += [a, a2]
                 new_hi += [b1, b]
-        return np.vstack(new_lo), np.vstack(new_hi)
+                src += [rows_of, rows_of]
+        return np.vstack(new_lo), np.vstack(new_hi), np.concatenate(src)
 
     # --- one step ----------------------------------------------------------------------------------------------
     def images(self, zlo, zhi, leaf):

@@ -146,15 +146,13 @@ def prove_invariant(closed, plant, S: SlidingSet, divisions, *, max_depth: int, 
     lo = np.column_stack([edges[j][k[:, j]] for j in range(d)])
     hi = np.column_stack([edges[j][k[:, j] + 1] for j in range(d)])
     for depth in range(max_depth + 1):
-        # cells of one depth share one shape, so a piece's owner is the cell its centre falls in
         failed = np.zeros(len(lo), dtype=bool)
         for c0 in range(0, len(lo), 20000):
             if work.exhausted:
                 return SlidingResult("unknown (budget)", work.spent, depth)
             clo, chi = lo[c0: c0 + 20000], hi[c0: c0 + 20000]
-            plo, phi, leaf = ab.pieces(clo, chi)
+            plo, phi, leaf, owner = ab.pieces(clo, chi, owners=True)
             work.spend(len(plo))
-            owner = _owner(clo, chi, (plo + phi) / 2)
             try:
                 ilo, ihi = ab.images(plo, phi, leaf)
                 ok = np.all((ilo >= -S.half) & (ihi <= S.half), axis=1)
@@ -167,31 +165,13 @@ def prove_invariant(closed, plant, S: SlidingSet, divisions, *, max_depth: int, 
         if depth == max_depth:
             return SlidingResult("unknown", work.spent, depth, [lo[0].tolist(), hi[0].tolist()])
         h = h.copy()
-        j = int(np.argmax(h / S.half))  # the same side for every cell of this depth: they keep one shape
+        j = int(np.argmax(h / S.half))  # every cell of this depth is cut on one side, the widest relative to S
         h[j] /= 2
         mid = (lo[:, j] + hi[:, j]) / 2
         lo2, hi1 = lo.copy(), hi.copy()
         lo2[:, j], hi1[:, j] = mid, mid
         lo, hi = np.vstack([lo, lo2]), np.vstack([hi1, hi])
     return SlidingResult("unknown", work.spent, max_depth)
-
-
-def _owner(clo, chi, centres) -> np.ndarray:
-    """Index of the cell (equal-shaped, disjoint interiors) holding each piece's centre."""
-    h = chi[0] - clo[0]
-    base = clo.min(axis=0)
-    cell_k = np.rint((clo - base) / h).astype(np.int64)
-    piece_k = np.floor((centres - base) / h).astype(np.int64)
-    span = cell_k.max(axis=0) + 2
-    key = lambda k: np.ravel_multi_index(tuple(np.clip(k, 0, span - 1).T), span)  # noqa: E731
-    ck = key(cell_k)
-    order = np.argsort(ck, kind="stable")
-    pos = np.searchsorted(ck[order], key(piece_k))
-    owner = order[np.clip(pos, 0, len(order) - 1)]
-    inside = np.all((clo[owner] <= centres) & (centres <= chi[owner]), axis=1)
-    if not inside.all():
-        raise AssertionError("a cell piece lies outside its cell")
-    return owner
 
 
 def one_step_counterexample(closed, S: SlidingSet, rng, n: int = 20000):
